@@ -1,0 +1,28 @@
+"""optigeo render: one frame of a world in the frame format, plus preview.png."""
+
+from __future__ import annotations
+
+HELP = "render one frame of a world (RGB, depth, masks, sensor depth) to a frame folder"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--world", required=True, help="world name (see `optigeo worlds`)")
+    parser.add_argument("--seed", type=int, default=0, help="world and sensor seed")
+    parser.add_argument("--out", required=True, help="frame folder to write")
+    parser.add_argument("--sensor", default="d435", help="sensor preset (d435, d455, tof, ideal) or 'none'")
+    parser.add_argument("--size", default="424x240", help="WIDTHxHEIGHT (default 424x240, max 1280x720)")
+    parser.add_argument("--view", type=int, default=0, help="index into the world's views")
+    parser.add_argument("--renderer", default="mujoco", choices=["mujoco"], help="rendering backend")
+
+
+def run(args) -> int:
+    from experiments.render_frame import render_world_frame
+    from sim.camera import parse_size
+
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    sensor = None if args.sensor.lower() == "none" else args.sensor
+    out = render_world_frame(args.world, args.seed, args.out, sensor=sensor, size=parse_size(args.size),
+                             view=args.view)
+    print(f"wrote {out} (preview: {out / 'preview.png'})")
+    return 0

@@ -1,0 +1,163 @@
+"""Every parameter of a depth-sensor model in one frozen, validated dataclass.
+
+Angles are incidence angles between the pixel ray and the surface normal
+(0 = the surface faces the camera, 90 deg = grazing). Probabilities are per
+pixel; glass, mirror and specular outcomes are drawn from a spatially smooth
+random field so failures come in blobs (`blob_px`), as on real sensors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Literal
+
+SensorKind = Literal["stereo", "tof", "ideal"]
+SENSOR_KINDS: tuple[str, ...] = ("stereo", "tof", "ideal")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """A depth sensor. Units: metres, pixels (of the rendered frame), degrees.
+
+    Attributes:
+        preset: name this config was made from (meta.json provenance).
+        kind: "stereo" (active IR stereo, RealSense), "tof" (AMCW time of flight,
+            Azure Kinect) or "ideal" (ground truth: first-surface depth, +inf -> 0).
+        min_range: measured depths below this are dropped (m; D435 min-Z 0.28).
+        max_range: measured depths above this are dropped (m; may be inf).
+        baseline: stereo baseline B (m); sets noise, quantisation and occlusion.
+        subpixel_std: stereo disparity noise s (px); sigma_z = z^2 s / (f B).
+        disparity_step: stereo disparity quantisation step (px, 0 = none).
+        occlusion_holes: drop pixels the second (right) imager cannot see and
+            the left band where the disparity runs off the image (stereo).
+        tof_noise_a: ToF axial noise constant term (m), Nguyen et al. 2012 law
+            sigma = a + b (z - z0)^2 + c / sqrt(z) * theta^2 / (pi/2 - theta)^2.
+        tof_noise_b: ToF axial noise quadratic term (m^-1).
+        tof_noise_z0: depth of least ToF noise z0 (m).
+        grazing_noise: the angle term c of that law (m^1.5), used by both kinds.
+        depth_unit: output quantisation step (m, 0 = none; RealSense 0.001).
+        lateral_jitter_px: std of the lateral position noise of depth edges (px).
+        edge_jump_rel: a neighbour depth jump above this fraction of the depth
+            is a discontinuity (flying pixels, jitter, multipath).
+        flying_prob: chance a pixel at a discontinuity reports a depth between
+            the foreground and background surfaces.
+        multipath_gain: ToF multipath bias per metre of local concavity
+            (z - local mean depth), positive = measured too far.
+        multipath_max: cap of the multipath bias (m).
+        signal_range: depth at which a fronto-parallel surface's return is weak
+            enough to be dropped with chance 1/e; p_drop = exp(-(cos(theta)
+            (signal_range / z)^2)^2). inf disables low-signal dropout.
+        opaque_dropout_prob: chance an opaque pixel has no return (dark or
+            absorbing material, matcher failure), drawn in blobs.
+        blob_px: correlation length of the smooth random field (px).
+        glass_ior: refractive index of glass for the Fresnel reflectance.
+        glass_surface_prob: chance of a return from the glass surface itself at
+            normal incidence; scaled by R(theta)/R(0) and the specular lobe.
+        glass_specular_lobe_deg: width of that specular lobe (deg, Gaussian).
+        glass_leak_prob: chance the return comes from the surface behind the
+            glass at normal incidence; scaled by the two-interface Fresnel
+            transmission T(theta)^2 / T(0)^2. The remainder is dropout.
+        glass_grazing_deg: above this incidence the glass silhouette returns
+            nothing (the pattern is refracted away).
+        mirror_virtual_prob: chance a mirror pixel returns the virtual depth
+            behind the mirror (the rest is dropout).
+        specular_lobe_deg: specular metal pixels inside this incidence angle are
+            saturated by the projector highlight and dropped.
+        specular_grazing_deg: specular metal pixels beyond this angle are dropped.
+        specular_dropout_prob: chance a specular pixel between the two is dropped.
+    """
+
+    preset: str = "custom"
+    kind: SensorKind = "stereo"
+    min_range: float = 0.28
+    max_range: float = 10.0
+    baseline: float = 0.05
+    subpixel_std: float = 0.08
+    disparity_step: float = 1.0 / 32.0
+    occlusion_holes: bool = True
+    tof_noise_a: float = 0.0012
+    tof_noise_b: float = 0.0019
+    tof_noise_z0: float = 0.4
+    grazing_noise: float = 0.0001
+    depth_unit: float = 0.001
+    lateral_jitter_px: float = 0.5
+    edge_jump_rel: float = 0.05
+    flying_prob: float = 0.1
+    multipath_gain: float = 0.0
+    multipath_max: float = 0.05
+    signal_range: float = math.inf
+    opaque_dropout_prob: float = 0.02
+    blob_px: float = 12.0
+    glass_ior: float = 1.5
+    glass_surface_prob: float = 0.3
+    glass_specular_lobe_deg: float = 10.0
+    glass_leak_prob: float = 0.6
+    glass_grazing_deg: float = 75.0
+    mirror_virtual_prob: float = 0.9
+    specular_lobe_deg: float = 8.0
+    specular_grazing_deg: float = 75.0
+    specular_dropout_prob: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.preset, str) or not self.preset:
+            raise ValueError(f"SensorConfig.preset must be a non-empty string, got {self.preset!r}")
+        if self.kind not in SENSOR_KINDS:
+            raise ValueError(f"SensorConfig.kind={self.kind!r}; expected one of {SENSOR_KINDS}")
+        if not isinstance(self.occlusion_holes, bool):
+            raise ValueError(f"SensorConfig.occlusion_holes={self.occlusion_holes!r}; expected True or False")
+        for name, (lo, hi, lo_open) in _RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+                raise ValueError(f"SensorConfig.{name}={value!r} is not a number")
+            if (value <= lo if lo_open else value < lo) or value > hi:
+                left = "(" if lo_open else "["
+                raise ValueError(f"SensorConfig.{name}={value!r} outside the allowed range {left}{lo}, {hi}]")
+        if self.min_range >= self.max_range:
+            raise ValueError(
+                f"SensorConfig.min_range={self.min_range!r} must be below max_range={self.max_range!r}")
+        if self.specular_lobe_deg >= self.specular_grazing_deg:
+            raise ValueError(
+                f"SensorConfig.specular_lobe_deg={self.specular_lobe_deg!r} must be below "
+                f"specular_grazing_deg={self.specular_grazing_deg!r}")
+
+    def to_dict(self) -> dict:
+        """Every parameter, JSON-serialisable (inf written as the string "inf")."""
+        return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+_INF = math.inf
+# field -> (low, high, low bound open?)
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "min_range": (0.0, _INF, False),
+    "max_range": (0.0, _INF, True),
+    "baseline": (0.0, 1.0, True),
+    "subpixel_std": (0.0, 10.0, False),
+    "disparity_step": (0.0, 1.0, False),
+    "tof_noise_a": (0.0, 1.0, False),
+    "tof_noise_b": (0.0, 1.0, False),
+    "tof_noise_z0": (0.0, 10.0, False),
+    "grazing_noise": (0.0, 1.0, False),
+    "depth_unit": (0.0, 1.0, False),
+    "lateral_jitter_px": (0.0, 10.0, False),
+    "edge_jump_rel": (0.0, 10.0, True),
+    "flying_prob": (0.0, 1.0, False),
+    "multipath_gain": (0.0, 10.0, False),
+    "multipath_max": (0.0, 10.0, False),
+    "signal_range": (0.0, _INF, True),
+    "opaque_dropout_prob": (0.0, 1.0, False),
+    "blob_px": (1.0, 1000.0, False),
+    "glass_ior": (1.0, 4.0, True),
+    "glass_surface_prob": (0.0, 1.0, False),
+    "glass_specular_lobe_deg": (0.0, 90.0, True),
+    "glass_leak_prob": (0.0, 1.0, False),
+    "glass_grazing_deg": (0.0, 90.0, True),
+    "mirror_virtual_prob": (0.0, 1.0, False),
+    "specular_lobe_deg": (0.0, 90.0, False),
+    "specular_grazing_deg": (0.0, 90.0, True),
+    "specular_dropout_prob": (0.0, 1.0, False),
+}

@@ -1,0 +1,101 @@
+"""Per-pixel quantities the sensor models need: incidence angle from a depth map,
+Fresnel reflectance, depth discontinuities and a smooth seeded random field.
+All float32 numpy, vectorised; nothing here draws randomness except `smooth_normal`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+
+@lru_cache(maxsize=8)
+def _ray_grid(height: int, width: int, fx: float, fy: float, cx: float, cy: float):
+    """Normalised ray coordinates qx = (u + 0.5 - cx)/fx, qy likewise, float32 (1,W), (H,1)."""
+    qx = ((np.arange(width, dtype=np.float64) + 0.5 - cx) / fx).astype(np.float32)[None, :]
+    qy = ((np.arange(height, dtype=np.float64) + 0.5 - cy) / fy).astype(np.float32)[:, None]
+    return qx, qy
+
+
+def _one_sided_gradient(z: np.ndarray, axis: int) -> np.ndarray:
+    """Derivative along `axis` taking the smaller of the forward/backward differences,
+    so a pixel next to a depth jump gets the slope of its own surface."""
+    d = np.diff(z, axis=axis)
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (1, 0)
+    back = np.pad(d, pad, mode="edge")
+    pad[axis] = (0, 1)
+    fwd = np.pad(d, pad, mode="edge")
+    return np.where(np.abs(fwd) < np.abs(back), fwd, back)
+
+
+def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Cosine of the angle between each pixel ray and the surface normal, (H, W) float32.
+
+    With P = z q (q = [qx, qy, 1]) the normal is n ~ [-fx z_u, -fy z_v, fx z_u qx +
+    fy z_v qy + z] and n.q = z, so cos = z / (|n| |q|). Pixels without a finite
+    depth get 0 (grazing).
+    """
+    h, w = depth.shape
+    qx, qy = _ray_grid(h, w, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    finite = np.isfinite(depth)
+    z = np.where(finite, depth, np.float32(0.0)).astype(np.float32, copy=False)
+    with np.errstate(invalid="ignore", over="ignore"):
+        a = _one_sided_gradient(z, 1) * np.float32(K[0, 0])
+        b = _one_sided_gradient(z, 0) * np.float32(K[1, 1])
+        nz = a * qx + b * qy + z
+        norm2 = (a * a + b * b + nz * nz) * (qx * qx + qy * qy + np.float32(1.0))
+        cos = z / np.sqrt(norm2)
+    cos[~finite | ~np.isfinite(cos)] = 0.0
+    return np.clip(cos, 0.0, 1.0, out=cos)
+
+
+def fresnel_reflectance(cos_i: np.ndarray, ior: float) -> np.ndarray:
+    """Unpolarised Fresnel reflectance of an air -> glass interface, same shape as cos_i."""
+    cos_i = np.clip(cos_i, 0.0, 1.0)
+    sin_t2 = (1.0 - cos_i * cos_i) / (ior * ior)
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin_t2))
+    rs = (cos_i - ior * cos_t) / (cos_i + ior * cos_t + 1e-12)
+    rp = (ior * cos_i - cos_t) / (ior * cos_i + cos_t + 1e-12)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+def depth_edges(z: np.ndarray, jump_rel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discontinuities between horizontal / vertical neighbours.
+
+    Returns boolean (H, W-1) and (H-1, W): |z[a] - z[b]| > jump_rel * min(z[a], z[b]).
+    Non-finite or zero depths never count as a jump partner.
+    """
+    with np.errstate(invalid="ignore"):
+        jh = np.abs(z[:, 1:] - z[:, :-1]) > jump_rel * np.minimum(z[:, 1:], z[:, :-1])
+        jv = np.abs(z[1:, :] - z[:-1, :]) > jump_rel * np.minimum(z[1:, :], z[:-1, :])
+    return jh, jv
+
+
+@lru_cache(maxsize=8)
+def _bilinear_std(height: int, width: int, lo_h: int, lo_w: int) -> np.ndarray:
+    """Std of cv2 bilinear upsampling of iid unit normals, (H, W) float32."""
+    def axis_var(n_out: int, n_in: int) -> np.ndarray:
+        s = (np.arange(n_out) + 0.5) * (n_in / n_out) - 0.5
+        a = s - np.floor(s)
+        var = (1 - a) ** 2 + a ** 2
+        var[(s < 0) | (s > n_in - 1)] = 1.0  # clamped at the border
+        return var
+    return np.sqrt(np.outer(axis_var(height, lo_h), axis_var(width, lo_w))).astype(np.float32)
+
+
+def smooth_normal(rng: np.random.Generator, shape: tuple[int, int], blob_px: float) -> np.ndarray:
+    """Spatially correlated field with N(0, 1) marginals, (H, W) float32.
+
+    A low-resolution grid of unit normals (one node per `blob_px` pixels) is
+    upsampled bilinearly and renormalised to unit variance, so `ndtr(g) < p`
+    (or `g < ndtri(p)`) marks a fraction p of pixels, in blobs.
+    """
+    h, w = shape
+    lo_h, lo_w = max(2, int(np.ceil(h / blob_px)) + 1), max(2, int(np.ceil(w / blob_px)) + 1)
+    lo = rng.standard_normal((lo_h, lo_w), dtype=np.float32)
+    g = cv2.resize(lo, (w, h), interpolation=cv2.INTER_LINEAR)
+    g /= _bilinear_std(h, w, lo_h, lo_w)
+    return g

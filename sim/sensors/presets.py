@@ -1,0 +1,64 @@
+"""Named sensor presets and `sensor_config(preset, **overrides)`.
+
+Values follow the manufacturers' data sheets and the literature (see NOTES.md):
+D435 baseline 50 mm, min-Z 0.28 m; D455 baseline 95 mm, min-Z ~0.52 m;
+subpixel accuracy ~0.08 px; Azure-Kinect-like ToF with the Nguyen et al. (2012)
+noise law, multipath at concave corners and low-signal dropout at range. The
+`d435` glass/opaque rates are calibrated against four real ClearGrasp D435 frames
+(`optigeo calibrate-real`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from sim.sensors.config import SensorConfig
+
+PRESETS: dict[str, SensorConfig] = {
+    "d435": SensorConfig(
+        preset="d435", kind="stereo", min_range=0.28, max_range=10.0, baseline=0.050,
+        subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.04,
+        glass_surface_prob=0.3, glass_specular_lobe_deg=10.0, glass_leak_prob=0.6,
+        glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
+    ),
+    "d455": SensorConfig(
+        preset="d455", kind="stereo", min_range=0.52, max_range=20.0, baseline=0.095,
+        subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.03,
+        glass_surface_prob=0.3, glass_specular_lobe_deg=10.0, glass_leak_prob=0.6,
+        glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
+    ),
+    "tof": SensorConfig(
+        preset="tof", kind="tof", min_range=0.25, max_range=5.46, occlusion_holes=False,
+        tof_noise_a=0.0012, tof_noise_b=0.0019, tof_noise_z0=0.4, grazing_noise=0.0001,
+        signal_range=6.0, multipath_gain=0.5, multipath_max=0.05, flying_prob=0.5,
+        lateral_jitter_px=0.3, opaque_dropout_prob=0.01,
+        # AMCW light is reflected by glass (returns near normal) or passes through.
+        glass_surface_prob=0.5, glass_specular_lobe_deg=15.0, glass_leak_prob=0.7,
+        glass_grazing_deg=70.0, specular_lobe_deg=10.0,
+    ),
+    "ideal": SensorConfig(
+        preset="ideal", kind="ideal", min_range=0.0, max_range=math.inf, subpixel_std=0.0,
+        disparity_step=0.0, occlusion_holes=False, tof_noise_a=0.0, tof_noise_b=0.0,
+        grazing_noise=0.0, depth_unit=0.0, lateral_jitter_px=0.0, flying_prob=0.0,
+        opaque_dropout_prob=0.0, glass_surface_prob=1.0, glass_leak_prob=0.0,
+        mirror_virtual_prob=0.0, specular_dropout_prob=0.0, specular_lobe_deg=0.0,
+    ),
+}
+
+
+def sensor_config(preset: str, **overrides) -> SensorConfig:
+    """The named preset with some fields replaced.
+
+    Raises:
+        ValueError: unknown preset (lists the presets), unknown field (lists the
+            fields), or an override outside its allowed range.
+    """
+    try:
+        base = PRESETS[preset]
+    except KeyError:
+        raise ValueError(f"unknown sensor preset {preset!r}; expected one of {sorted(PRESETS)}") from None
+    unknown = sorted(set(overrides) - set(SensorConfig.field_names()))
+    if unknown:
+        raise ValueError(f"unknown SensorConfig field(s) {unknown}; valid fields: {list(SensorConfig.field_names())}")
+    return dataclasses.replace(base, **overrides)
