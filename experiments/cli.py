@@ -20,6 +20,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "worlds": "experiments.cmd_worlds",
     "render": "experiments.cmd_render",
     "demo": "experiments.cmd_demo",
+    "study": "experiments.cmd_study",
     "bench": {
         "sim": "experiments.bench_sim",
         "model": "experiments.bench_model",

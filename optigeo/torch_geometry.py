@@ -79,7 +79,7 @@ def recover_focal_shift(points: Tensor, mask: Tensor | None = None, iters: int =
             J = (r1 - r0) / h[:, None]
             step = (J * r0).sum(1) / (J * J).sum(1).clamp_min(1e-300)
             d_new = d - step
-            d = torch.maximum(d_new, 0.5 * (d - zmin) + zmin - 0.5 * zmin + 0 * d)  # keep z + d > 0
-            d = torch.where(d + zmin > 0, d, -zmin + 1e-6 * zrange)
+            # Keep every z + d > 0: a step past the pole -zmin goes halfway to it instead.
+            d = torch.where(d_new + zmin > 0, d_new, 0.5 * (d - zmin))
         f, _ = reduced(d)
         return f.to(points.dtype), d.to(points.dtype)

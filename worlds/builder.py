@@ -35,7 +35,7 @@ class Appearance:
     """
 
     glass_alpha: tuple[float, float] = (0.12, 0.35)
-    glass_tint: tuple[float, float] = (0.02, 0.18)
+    glass_tint: tuple[float, float] = (0.08, 0.3)
     n_lights: tuple[int, int] = (1, 3)
     light_intensity: tuple[float, float] = (0.35, 0.7)
 
@@ -124,7 +124,7 @@ class Builder:
         """Transparent material: slight random tint, alpha in Appearance.glass_alpha,
         high specular/shininess (reflectance is never drawn on transparent geoms)."""
         a = self.appearance
-        tint = self.rng.uniform(*a.glass_tint, size=3) * np.array([1.0, 0.5, 0.4])  # greenish-blue
+        tint = self.rng.uniform(*a.glass_tint, size=3) * np.array([1.0, 0.45, 0.35])  # greenish-blue
         rgba = [_r(1.0 - tint[0]), _r(1.0 - tint[1]), _r(1.0 - tint[2]), self.uniform(*a.glass_alpha)]
         return self.material(name, rgba, specular=self.uniform(0.8, 1.0),
                              shininess=self.uniform(0.85, 1.0), metallic=0.0, roughness=0.02)

@@ -33,19 +33,19 @@ def _geom_boxes(model: mujoco.MjModel, data: mujoco.MjData, g: int):
     return None
 
 
-def _z_extent(model, data, g) -> tuple[float, float]:
+def _aabb(model, data, g) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounding box (centre (3,), half-extent (3,)) of a geom."""
     R = data.geom_xmat[g].reshape(3, 3)
     box = _geom_boxes(model, data, g)
     if box is not None:
         c, R, half = box
-        ez = float(np.abs(R[2]) @ half)
-        return c[2] - ez, c[2] + ez
+        return c, np.abs(R) @ half
     r, h = model.geom_size[g, 0], model.geom_size[g, 1]
     if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        ez = abs(R[2, 2]) * h + r * np.sqrt(max(0.0, 1 - R[2, 2] ** 2))
-    else:  # sphere, capsule, ellipsoid: bounding sphere of the geom
-        ez = model.geom_rbound[g]
-    return data.geom_xpos[g, 2] - ez, data.geom_xpos[g, 2] + ez
+        axis = R[:, 2]
+        return data.geom_xpos[g].copy(), np.abs(axis) * h + r * np.sqrt(np.maximum(0.0, 1 - axis ** 2))
+    # sphere, capsule, ellipsoid: bounding sphere of the geom
+    return data.geom_xpos[g].copy(), np.full(3, model.geom_rbound[g])
 
 
 def _box_cells(px, py, c, R, half, z0, z1) -> np.ndarray:
@@ -102,11 +102,11 @@ def footprint_map(model: mujoco.MjModel, classes: Iterable[str] = NON_TRANSPAREN
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     planes = model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
+    boxes = [_aabb(model, data, g) if not planes[g] else None for g in range(model.ngeom)]
     if bounds is None:
-        rb = model.geom_rbound[~planes]
-        xy = data.geom_xpos[~planes, :2]
-        bounds = (float((xy[:, 0] - rb).min()), float((xy[:, 0] + rb).max()),
-                  float((xy[:, 1] - rb).min()), float((xy[:, 1] + rb).max()))
+        lo = np.min([c - e for c, e in filter(None, boxes)], axis=0)
+        hi = np.max([c + e for c, e in filter(None, boxes)], axis=0)
+        bounds = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
     ox = np.floor((bounds[0] - margin) / resolution) * resolution
     oy = np.floor((bounds[2] - margin) / resolution) * resolution
     nx = int(np.ceil((bounds[1] + margin - ox) / resolution))
@@ -115,14 +115,14 @@ def footprint_map(model: mujoco.MjModel, classes: Iterable[str] = NON_TRANSPAREN
     for g in range(model.ngeom):
         if planes[g] or int(cls[g]) not in wanted:
             continue
-        lo, hi = _z_extent(model, data, g)
-        if hi < z0 or lo > z1:
+        ac, ae = boxes[g]
+        if ac[2] + ae[2] < z0 or ac[2] - ae[2] > z1:
             continue
         c, rb = data.geom_xpos[g], model.geom_rbound[g]
-        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
-            rb = float(np.linalg.norm(model.geom_aabb[g, :3]) + np.linalg.norm(model.geom_aabb[g, 3:]))
-        j0, j1 = max(int((c[0] - rb - ox) / resolution) - 1, 0), min(int((c[0] + rb - ox) / resolution) + 2, nx)
-        i0, i1 = max(int((c[1] - rb - oy) / resolution) - 1, 0), min(int((c[1] + rb - oy) / resolution) + 2, ny)
+        j0 = max(int(np.floor((ac[0] - ae[0] - ox) / resolution)) - 1, 0)
+        j1 = min(int(np.floor((ac[0] + ae[0] - ox) / resolution)) + 2, nx)
+        i0 = max(int(np.floor((ac[1] - ae[1] - oy) / resolution)) - 1, 0)
+        i1 = min(int(np.floor((ac[1] + ae[1] - oy) / resolution)) + 2, ny)
         if j0 >= j1 or i0 >= i1:
             continue
         px, py = np.meshgrid(ox + (np.arange(j0, j1) + 0.5) * resolution,

@@ -22,13 +22,16 @@ def _ray_grid(height: int, width: int, fx: float, fy: float, cx: float, cy: floa
 def _one_sided_gradient(z: np.ndarray, axis: int) -> np.ndarray:
     """Derivative along `axis` taking the smaller of the forward/backward differences,
     so a pixel next to a depth jump gets the slope of its own surface."""
-    d = np.diff(z, axis=axis)
-    pad = [(0, 0), (0, 0)]
-    pad[axis] = (1, 0)
-    back = np.pad(d, pad, mode="edge")
-    pad[axis] = (0, 1)
-    fwd = np.pad(d, pad, mode="edge")
-    return np.where(np.abs(fwd) < np.abs(back), fwd, back)
+    zt = z if axis == 1 else z.T
+    d = zt[:, 1:] - zt[:, :-1]
+    fwd = np.empty_like(zt)
+    back = np.empty_like(zt)
+    fwd[:, :-1] = d
+    fwd[:, -1] = d[:, -1]
+    back[:, 1:] = d
+    back[:, 0] = d[:, 0]
+    out = np.where(np.abs(fwd) < np.abs(back), fwd, back)
+    return out if axis == 1 else out.T
 
 
 def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:

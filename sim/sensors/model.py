@@ -76,13 +76,14 @@ class DepthSensor:
         cos = incidence_cos(frame.depth, frame.K)
         g = smooth_normal(rng, shape, cfg.blob_px)
         target, kind = self._choose_surfaces(frame, cos, g)
-        if cfg.lateral_jitter_px > 0:
-            self._jitter_edges(target, kind, cos, rng)
         if cfg.kind == "stereo" and cfg.occlusion_holes:
-            kind[self._stereo_occluded(target, frame.K)] = DROPOUT
-        valid = kind > DROPOUT
-        target[~valid] = np.nan
-        self._flying_pixels(target, kind, rng)
+            kind[self._stereo_occluded(target, frame.K)] = DROPOUT  # geometry, before dropouts
+        target[kind == DROPOUT] = np.nan
+        jumps = depth_edges(target, cfg.edge_jump_rel)
+        if cfg.flying_prob > 0:
+            self._flying_pixels(target, kind, jumps, rng)
+        if cfg.lateral_jitter_px > 0:
+            self._jitter_edges(target, kind, cos, jumps, rng)
         depth = self._noisy(target, cos, rng, float(frame.K[0, 0]))
         if cfg.kind == "tof" and math.isfinite(cfg.signal_range):
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -137,22 +138,21 @@ class DepthSensor:
             kind[spec] = np.where(drop, DROPOUT, kind[spec])
         return target, kind
 
-    def _edge_pixels(self, z: np.ndarray):
-        """Horizontal/vertical jump masks and the boolean map of pixels touching one."""
-        jh, jv = depth_edges(z, self.cfg.edge_jump_rel)
-        touch = np.zeros(z.shape, bool)
+    @staticmethod
+    def _touching(shape: tuple[int, int], jumps) -> np.ndarray:
+        """Boolean map of pixels on either side of a horizontal or vertical jump."""
+        jh, jv = jumps
+        touch = np.zeros(shape, bool)
         touch[:, 1:] |= jh
         touch[:, :-1] |= jh
         touch[1:, :] |= jv
         touch[:-1, :] |= jv
-        return jh, jv, touch
+        return touch
 
-    def _jitter_edges(self, target: np.ndarray, kind: np.ndarray, cos: np.ndarray, rng) -> None:
+    def _jitter_edges(self, target: np.ndarray, kind: np.ndarray, cos: np.ndarray, jumps, rng) -> None:
         """Move depth edges laterally: pixels at a discontinuity copy a neighbour
         displaced by round(N(0, lateral_jitter_px)) in x and y."""
-        z = np.where(kind > DROPOUT, target, np.nan)
-        _, _, touch = self._edge_pixels(z)
-        rows, cols = np.nonzero(touch)
+        rows, cols = np.nonzero(self._touching(target.shape, jumps))
         if rows.size == 0:
             return
         off = np.rint(rng.standard_normal((2, rows.size), dtype=np.float32) * self.cfg.lateral_jitter_px)
@@ -170,21 +170,19 @@ class DepthSensor:
         with np.errstate(divide="ignore", invalid="ignore"):
             disp = np.where(np.isfinite(target) & (target > 0), fb / target, np.float32(0.0))
         xr = np.arange(target.shape[1], dtype=np.float32)[None, :] + np.float32(0.5) - disp
-        # suffix minimum of xr over the pixels strictly to the right
-        suffix = np.minimum.accumulate(xr[:, ::-1], axis=1)[:, ::-1]
+        # suffix minimum of xr over the pixels strictly to the right (transposed:
+        # accumulating along axis 0 vectorises across the rows)
+        suffix = np.minimum.accumulate(np.ascontiguousarray(xr[:, ::-1].T), axis=0).T[:, ::-1]
         right_min = np.full_like(xr, np.inf)
         right_min[:, :-1] = suffix[:, 1:]
         return (right_min < xr + np.float32(0.5)) | (xr < 0)
 
-    def _flying_pixels(self, target: np.ndarray, kind: np.ndarray, rng) -> None:
+    def _flying_pixels(self, target: np.ndarray, kind: np.ndarray, jumps, rng) -> None:
         """At a discontinuity the far pixel reports, with flying_prob, a depth
         uniformly between the two surfaces (mixed pixel / edge fattening)."""
         p = self.cfg.flying_prob
-        if p <= 0:
-            return
-        jh, jv, _ = self._edge_pixels(target)
-        for jumps, axis in ((jh, 1), (jv, 0)):
-            r, c = np.nonzero(jumps)
+        for jump, axis in zip(jumps, (1, 0)):
+            r, c = np.nonzero(jump)
             if r.size == 0:
                 continue
             r1, c1 = (r, c + 1) if axis == 1 else (r + 1, c)

@@ -1,0 +1,72 @@
+"""`optigeo calibrate-real`: simulated vs real D435 statistics on tabletop glassware."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+HELP = "compare a simulated depth sensor on tabletop glassware with 4 real D435 frames"
+SOURCES = ("worlds", "synthetic")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", default="d435", help="sensor preset (default d435)")
+    parser.add_argument("--scenes", type=int, default=8, help="tabletop_glassware worlds to render (default 8)")
+    parser.add_argument("--seed", type=int, default=0, help="first world seed; sensor noise is seeded from it")
+    parser.add_argument("--source", choices=SOURCES, default="worlds",
+                        help="worlds: render tabletop_glassware with MuJoCo (default); synthetic: the "
+                             "analytic glass-cylinder proxy of sim.sensors.synthetic")
+    parser.add_argument("--real-dir", default=None, help="ClearGrasp real D435 folder (default ../shared/data/...)")
+    parser.add_argument("--json", default=None, help="also write the table rows to this JSON file")
+
+
+def world_frames(n_scenes: int, seed: int, size: tuple[int, int] = (424, 240)) -> list:
+    """Render every view of `n_scenes` tabletop_glassware worlds (seeds seed..seed+n-1)."""
+    import mujoco
+
+    from sim.camera import CameraSpec
+    from sim.render import MujocoRenderer
+    from worlds import build_world
+
+    frames = []
+    for s in range(seed, seed + n_scenes):
+        world = build_world("tabletop_glassware", s)
+        data = mujoco.MjData(world.model)
+        mujoco.mj_forward(world.model, data)
+        renderer = MujocoRenderer(world.model, CameraSpec(*size))
+        try:
+            frames.extend(renderer.render(data, T) for T in world.views)
+        finally:
+            renderer.close()
+    return frames
+
+
+def synthetic_frames(n_scenes: int, seed: int) -> list:
+    from sim.sensors.synthetic import tabletop_glass_frame
+
+    return [tabletop_glass_frame(np.random.default_rng([seed, i])) for i in range(n_scenes)]
+
+
+def run(args: argparse.Namespace) -> int:
+    from experiments.calibration import REAL_DIR, compare, format_table, real_stats, sim_stats
+    from sim.sensors import DepthSensor, sensor_config
+
+    if args.scenes < 1:
+        raise ValueError(f"--scenes={args.scenes}: expected at least 1")
+    sensor = DepthSensor(sensor_config(args.preset))
+    real = real_stats(args.real_dir or REAL_DIR)
+    frames = (world_frames if args.source == "worlds" else synthetic_frames)(args.scenes, args.seed)
+    depths = [sensor.measure(f, np.random.default_rng([args.seed, i, 0x5E45])) for i, f in enumerate(frames)]
+    rows = compare(real, sim_stats(frames, depths))
+    print(f"preset {args.preset}, {len(frames)} {args.source} frames from {args.scenes} scenes "
+          f"(seed {args.seed}); real: {len(real)} ClearGrasp D435 frames; truth 0.3-1.3 m")
+    print(format_table(rows))
+    if args.json:
+        from experiments.io import atomic_write_json
+
+        atomic_write_json(args.json, {"preset": sensor.cfg.to_dict(), "source": args.source,
+                                      "scenes": args.scenes, "seed": args.seed, "rows": rows})
+    # exit 1 when a sensor statistic misses the real range, so scripts can gate on it
+    return 0 if all(r["in_range"] for r in rows if r["sensor_stat"]) else 1

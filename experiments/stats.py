@@ -1,0 +1,43 @@
+"""Success statistics: Wilson intervals and SPL summaries."""
+
+from __future__ import annotations
+
+import math
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval for k successes in n trials (n > 0)."""
+    if n <= 0:
+        raise ValueError(f"wilson_interval needs n > 0, got {n}")
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summarise(trials: list[dict], sources: list[str], scenes: list[str]) -> dict:
+    """The `sources` block of results.json (DESIGN.md)."""
+    out = {}
+    for source in sources:
+        rows = [t for t in trials if t["source"] == source]
+        n = len(rows)
+        k = sum(t["outcome"] == "success" for t in rows)
+        outcomes = {o: sum(t["outcome"] == o for t in rows) for o in ("success", "collision", "timeout", "error")}
+        by_class: dict[str, int] = {}
+        for t in rows:
+            if t["outcome"] == "collision":
+                by_class[t["collided_class"]] = by_class.get(t["collided_class"], 0) + 1
+        per_scene = {}
+        for scene in scenes:
+            s_rows = [t for t in rows if t["scene"] == scene]
+            s_k = sum(t["outcome"] == "success" for t in s_rows)
+            per_scene[scene] = {"trials": len(s_rows), "success": s_k,
+                                "success_rate": s_k / len(s_rows) if s_rows else None}
+        out[source] = {
+            "trials": n, "success": k, "success_rate": k / n if n else None,
+            "ci95": list(wilson_interval(k, n)) if n else None,
+            "spl": sum(t["spl"] for t in rows) / n if n else None,
+            "per_scene": per_scene, "outcomes": outcomes, "collisions_by_class": by_class,
+        }
+    return out

@@ -1,0 +1,158 @@
+"""The repeated-trial study: scenes x trials x depth sources, resumable, in processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from experiments.io import atomic_write_bytes, atomic_write_json, ensure_writable_dir
+from experiments.stats import summarise
+from experiments.trial import TrialConfig, TrialRecord, run_trial
+
+STUDY_SCENES = ("glass_door", "glass_partition", "glass_obstacles")
+RESULT_KEYS = ("scene", "trial", "source", "seed", "outcome", "collided_with", "collided_class",
+               "path_length", "shortest_path", "time_s", "spl", "detail")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A study. `sources` are depth-source specs (sensor, oracle, student[:PATH], custom:...)."""
+
+    scenes: tuple[str, ...] = STUDY_SCENES
+    trials: int = 20
+    sources: tuple[str, ...] = ("sensor", "oracle")
+    seed: int = 0
+    workers: int = 1
+    video: bool = False
+    trial: TrialConfig = field(default_factory=TrialConfig)
+
+    def __post_init__(self):
+        if not 1 <= self.trials <= 10_000:
+            raise ValueError(f"trials={self.trials!r} out of range 1..10000")
+        if not 1 <= self.workers <= 64:
+            raise ValueError(f"workers={self.workers!r} out of range 1..64")
+        if not self.scenes or not self.sources:
+            raise ValueError("a study needs at least one scene and one source")
+        if self.seed < 0:
+            raise ValueError(f"seed={self.seed!r} must be >= 0")
+
+    def jobs(self) -> list[tuple[str, int, str]]:
+        return [(scene, i, source) for scene in self.scenes for i in range(self.trials) for source in self.sources]
+
+
+def validate(cfg: StudyConfig) -> None:
+    """Fail fast, before any trial runs: unknown scenes, sources or sensor presets."""
+    from planners.depth_sources import make_depth_source
+    from sim.sensors import sensor_config
+    from worlds.registry import WORLDS
+
+    for scene in cfg.scenes:
+        if scene not in WORLDS:
+            raise ValueError(f"unknown scene {scene!r}; expected one of {sorted(WORLDS)}")
+    sensor_config(cfg.trial.sensor)
+    for source in cfg.sources:
+        make_depth_source(source)
+
+
+def _job(args) -> dict:
+    scene, trial, source, cfg, video_dir = args
+    video = None
+    if video_dir:
+        video = str(Path(video_dir) / f"{scene}-{trial:03d}-{source.replace(':', '_').replace('/', '_')}.mp4")
+    return run_trial(scene, trial, source, cfg.trial, cfg.seed, video).to_dict()
+
+
+def read_log(path: Path) -> list[dict]:
+    """Finished trials from trials.jsonl; a torn last line (killed mid-write) is ignored."""
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or resume) a study into `out`; return results.json's content."""
+    out = ensure_writable_dir(out)
+    validate(cfg)
+    log_path = out / "trials.jsonl"
+    done = {}
+    if resume:
+        for row in read_log(log_path):
+            done[(row["scene"], row["trial"], row["source"])] = row
+    elif log_path.exists() and log_path.stat().st_size:
+        raise FileExistsError(f"{log_path} exists; pass --resume to continue it or choose another --out")
+    _rewrite_log(log_path, list(done.values()))
+    video_dir = None
+    if cfg.video:
+        video_dir = out / "videos"
+        video_dir.mkdir(exist_ok=True)
+    todo = [(s, i, src, cfg, video_dir) for (s, i, src) in cfg.jobs() if (s, i, src) not in done]
+    _run_jobs(todo, cfg.workers, log_path, done, progress, total=len(cfg.jobs()))
+    results = _results(cfg, [done[k] for k in cfg.jobs()])
+    atomic_write_json(out / "results.json", results)
+    from experiments.report import write_report
+
+    write_report(out, results, [done[k] for k in cfg.jobs()], cfg)
+    return results
+
+
+def _rewrite_log(path: Path, rows: list[dict]) -> None:
+    atomic_write_bytes(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows).encode())
+
+
+def _append(path: Path, row: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row, sort_keys=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _run_jobs(todo, workers, log_path, done, progress, total) -> None:
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=total - len(todo), desc="trials", unit="trial", disable=not progress)
+    try:
+        if workers == 1 or len(todo) <= 1:
+            results = map(_job, todo)
+            pool = None
+        else:
+            import multiprocessing as mp
+
+            pool = mp.get_context("spawn").Pool(workers, maxtasksperchild=20)
+            results = pool.imap_unordered(_job, todo)
+        try:
+            for row in results:
+                _append(log_path, row)
+                done[(row["scene"], row["trial"], row["source"])] = row
+                bar.set_postfix_str(f"{row['scene']}/{row['source']}: {row['outcome']}")
+                bar.update()
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    finally:
+        bar.close()
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).parent).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _results(cfg: StudyConfig, rows: list[dict]) -> dict:
+    trials = [{k: r[k] for k in RESULT_KEYS} for r in rows]
+    config = asdict(cfg)
+    config.pop("workers")  # how the work was spread does not change the results
+    return {"config": config, "git": _git_commit(),
+            "sources": summarise(trials, list(cfg.sources), list(cfg.scenes)), "trials": trials}

@@ -1,0 +1,340 @@
+"""Training loop: `train(TrainConfig) -> TrainResult`, reading top to bottom.
+
+AdamW with separate encoder / head learning rates halved every `lr_halve_every`
+steps (paper: 1e-5 / 1e-4, halved every 20K), gradient clipping, optional bf16
+autocast (CPU AMX or CUDA), DDP under `torchrun` (WORLD_SIZE > 1), atomic
+checkpoints and exact resume: the data stream is a pure function of the step
+(`MixtureSampler` keys strided by rank), and model, optimizer, scheduler, step
+and the torch/numpy/python RNG states are all restored, so a resumed run
+reproduces the loss curve of an uninterrupted one.
+
+Outputs in `cfg.out`: config.json (resolved config), last.pt, losses.jsonl, tb/.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from optigeo import checkpoint
+from optigeo.models import MODEL_CONFIGS, build_model
+
+AMP_MODES = ("bf16", "none")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    model: a key of MODEL_CONFIGS; model_overrides: ModelConfig field overrides.
+    encoder_weights: optional local encoder weights file (DINOv3 in timm format).
+    data: dataset folders; data_weights: their sampling weights (default equal).
+    augment: AugmentConfig fields (patch defaults to the model's), or None for none.
+    out: output folder. steps: total optimizer steps. batch_size: per process.
+    lr_encoder / lr_head: initial learning rates; lr_halve_every: steps per halving.
+    weight_decay: AdamW decay. grad_clip: max global grad norm (0 = off).
+    amp: "bf16" autocast or "none". device: "auto" | "cpu" | "cuda".
+    ckpt_every / log_every: in steps. seed: the one seed. threads: torch CPU threads.
+    num_workers: DataLoader workers. loss: LossConfig fields. progress: tqdm bar.
+    """
+
+    model: str
+    data: tuple[str, ...]
+    out: str
+    steps: int = 1000
+    batch_size: int = 8
+    model_overrides: dict = field(default_factory=dict)
+    encoder_weights: str | None = None
+    data_weights: tuple[float, ...] | None = None
+    augment: dict | None = None
+    lr_encoder: float = 1e-5
+    lr_head: float = 1e-4
+    lr_halve_every: int = 20_000
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    amp: Literal["bf16", "none"] = "bf16"
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    ckpt_every: int = 500
+    log_every: int = 10
+    seed: int = 0
+    threads: int = 2
+    num_workers: int = 0
+    loss: dict = field(default_factory=dict)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", tuple(str(d) for d in ((self.data,) if isinstance(self.data, str)
+                                                               else self.data)))
+        if self.data_weights is not None:
+            object.__setattr__(self, "data_weights", tuple(float(w) for w in self.data_weights))
+        if self.model not in MODEL_CONFIGS:
+            raise ValueError(f"TrainConfig.model={self.model!r} unknown; valid: {sorted(MODEL_CONFIGS)}")
+        checks = {
+            "data": (len(self.data) >= 1, "at least one dataset folder"),
+            "data_weights": (self.data_weights is None or len(self.data_weights) == len(self.data),
+                             f"None or {len(self.data)} weights"),
+            "steps": (self.steps >= 1, ">= 1"), "batch_size": (self.batch_size >= 1, ">= 1"),
+            "lr_encoder": (0 <= self.lr_encoder <= 1, "[0, 1]"), "lr_head": (0 < self.lr_head <= 1, "(0, 1]"),
+            "lr_halve_every": (self.lr_halve_every >= 1, ">= 1"),
+            "weight_decay": (0 <= self.weight_decay <= 1, "[0, 1]"),
+            "grad_clip": (self.grad_clip >= 0, ">= 0 (0 = off)"),
+            "amp": (self.amp in AMP_MODES, f"one of {AMP_MODES}"),
+            "device": (self.device in DEVICES, f"one of {DEVICES}"),
+            "ckpt_every": (self.ckpt_every >= 1, ">= 1"), "log_every": (self.log_every >= 1, ">= 1"),
+            "threads": (1 <= self.threads <= 256, "1..256"), "num_workers": (0 <= self.num_workers <= 64, "0..64"),
+        }
+        for name, (ok, allowed) in checks.items():
+            if not ok:
+                raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r} invalid; expected {allowed}")
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "config") -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{where}: unknown TrainConfig fields {unknown}; valid: {sorted(known)}")
+        missing = sorted(f.name for f in dataclasses.fields(cls)
+                         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+                         and f.name not in d)
+        if missing:
+            raise ValueError(f"{where}: missing required TrainConfig fields {missing}")
+        return cls(**d)
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike) -> "TrainConfig":
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"train config not found: {path}")
+        try:
+            d = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: invalid JSON ({exc})") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"{path}: expected a JSON object of TrainConfig fields")
+        # relative data/out paths are relative to the working directory (as on the CLI)
+        return cls.from_dict(d, where=str(path))
+
+
+@dataclass
+class TrainResult:
+    """What a run did: losses[i] is the total loss at step steps_run[i] (1-based)."""
+
+    out: Path
+    start_step: int
+    final_step: int
+    steps_run: list[int]
+    losses: list[float]
+    checkpoint: Path
+    seconds: float
+    sec_per_step: float
+
+
+def seed_everything(seed: int) -> None:
+    """The one seeding function: python, numpy (legacy global) and torch."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict:
+    """RNG states as checkpoint-safe builtins/tensors."""
+    name, keys, pos, has_gauss, gauss = np.random.get_state()
+    state = {"torch": torch.get_rng_state(), "python": random.getstate(),
+             "numpy": [name, keys.tolist(), int(pos), int(has_gauss), float(gauss)]}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    py = state["python"]
+    random.setstate((py[0], tuple(py[1]), py[2]))
+    name, keys, pos, has_gauss, gauss = state["numpy"]
+    np.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, gauss))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+class _StepKeys(torch.utils.data.Sampler):
+    """Infinite keys for this rank from step `start`: draw k = (step*world + rank)*B + j.
+
+    The rank-strided mixture stream plays the role of a DistributedSampler while
+    keeping every sample a pure function of (seed, step), hence exact resume.
+    """
+
+    def __init__(self, mixture_sampler, batch: int, rank: int, world: int, start: int) -> None:
+        self.ms, self.batch, self.rank, self.world, self.start = mixture_sampler, batch, rank, world, start
+
+    def __iter__(self):
+        step = self.start
+        while True:
+            for j in range(self.batch):
+                yield self.ms.key((step * self.world + self.rank) * self.batch + j)
+            step += 1
+
+
+def _dist_env() -> tuple[int, int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def _device(cfg: TrainConfig, local_rank: int) -> torch.device:
+    if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()):
+        if not torch.cuda.is_available():
+            raise ValueError("TrainConfig.device='cuda' but no CUDA device is available")
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def _loss_fn(cfg: TrainConfig):
+    """(points, logits, batch, step) -> (loss, terms); patch sampling seeded by (seed, step)."""
+    from optigeo import losses
+    kw = dict(cfg.loss)
+    if "weights" in kw:
+        kw["weights"] = {k: losses.TermWeights(**v) for k, v in kw["weights"].items()}
+    loss_cfg = losses.LossConfig(**kw)
+
+    def fn(pts, logits, batch, step):
+        gen = torch.Generator(device=pts.device).manual_seed(cfg.seed * 1_000_003 + step)
+        return losses.total_loss(pts, logits, batch["points"], batch["mask"], batch["label_type"],
+                                 batch["K"], loss_cfg, generator=gen)
+    return fn
+
+
+def _data(cfg: TrainConfig, patch: int):
+    from optigeo.augment import AugmentConfig
+    from optigeo.data import MixtureDataset, TorchDepthDataset
+    aug = None if cfg.augment is None else AugmentConfig(**{"patch": patch, **cfg.augment})
+    sets = [TorchDepthDataset(d, aug, train=True, seed=cfg.seed) for d in cfg.data]
+    return MixtureDataset(sets, cfg.data_weights or [1.0] * len(sets))
+
+
+def _check_resume(cfg: TrainConfig, saved: dict, where: Path) -> None:
+    mine = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    diff = sorted(k for k in set(mine) | set(saved) if k not in ("steps", "progress") and mine.get(k) != saved.get(k))
+    if diff:
+        raise ValueError(f"{where}: cannot resume, config fields differ from the saved run: {diff}")
+
+
+def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
+    """Train `cfg.model` on `cfg.data`; with resume=True continue from cfg.out/last.pt."""
+    world, rank, local_rank = _dist_env()
+    if world > 1:
+        import torch.distributed as dist
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    torch.set_num_threads(cfg.threads)
+    device = _device(cfg, local_rank)
+    out = Path(cfg.out)
+    last = out / "last.pt"
+    if resume and not last.is_file():
+        raise FileNotFoundError(f"--resume: no checkpoint at {last}")
+    if not resume and last.is_file():
+        raise FileExistsError(f"{last} exists; pass resume=True (--resume) or choose another out folder")
+
+    seed_everything(cfg.seed + rank)
+    model = build_model(cfg.model, weights=cfg.encoder_weights, **cfg.model_overrides).to(device)
+    enc_ids = {id(p) for p in model.encoder.parameters()}
+    head_params = [p for p in model.parameters() if id(p) not in enc_ids]
+    opt = torch.optim.AdamW([{"params": list(model.encoder.parameters()), "lr": cfg.lr_encoder, "name": "encoder"},
+                             {"params": head_params, "lr": cfg.lr_head, "name": "head"}],
+                            weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 ** (s // cfg.lr_halve_every))
+    start = 0
+    if resume:
+        _check_resume(cfg, json.loads((out / "config.json").read_text()), out / "config.json")
+        ckpt = checkpoint.load_into(last, model, opt)
+        start = int(ckpt["step"])
+        sched.load_state_dict(ckpt["extra"]["scheduler"])
+        set_rng_state(ckpt["extra"]["rng"][rank] if rank < len(ckpt["extra"]["rng"]) else ckpt["extra"]["rng"][0])
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
+    net = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
+
+    loss_fn = _loss_fn(cfg)
+    mix = _data(cfg, model.config.patch_size)
+    loader = torch.utils.data.DataLoader(
+        mix, batch_size=cfg.batch_size, num_workers=cfg.num_workers,
+        sampler=_StepKeys(mix.sampler(cfg.seed), cfg.batch_size, rank, world, start),
+        generator=torch.Generator().manual_seed(cfg.seed))
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+        writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
+    from tqdm import tqdm
+    bar = tqdm(total=cfg.steps, initial=start, disable=rank != 0 or not cfg.progress, desc=f"train {cfg.model}")
+    steps_run, losses = [], []
+    t0 = time.perf_counter()
+    log = open(out / "losses.jsonl", "a") if rank == 0 else None
+    step = start
+    try:
+        batches = iter(loader)
+        net.train()
+        while step < cfg.steps:
+            batch = next(batches)
+            batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.amp == "bf16"):
+                points, logits = net(batch["image"])
+            loss, terms = loss_fn(points.float(), logits.float(), batch, step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = (torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip) if cfg.grad_clip > 0
+                     else torch.zeros(()))
+            opt.step()
+            sched.step()
+            step += 1
+            value = float(loss.detach())
+            steps_run.append(step)
+            losses.append(value)
+            bar.update(1)
+            if rank == 0:
+                log.write(json.dumps({"step": step, "loss": value}) + "\n")
+                if step % cfg.log_every == 0 or step == cfg.steps:
+                    bar.set_postfix(loss=f"{value:.4f}")
+                    writer.add_scalar("loss/total", value, step)
+                    for k, v in terms.items():
+                        writer.add_scalar(f"loss/{k}", float(v), step)
+                    writer.add_scalar("optim/grad_norm", float(gnorm), step)
+                    for g in opt.param_groups:
+                        writer.add_scalar(f"lr/{g['name']}", g["lr"], step)
+            if step % cfg.ckpt_every == 0 or step == cfg.steps:
+                _save(last, model, opt, sched, step, cfg, world, rank)
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+        if log is not None:
+            log.close()
+        if world > 1:
+            import torch.distributed as dist
+            dist.destroy_process_group()
+    seconds = time.perf_counter() - t0
+    return TrainResult(out, start, step, steps_run, losses, last, seconds, seconds / max(1, len(steps_run)))
+
+
+def _save(path: Path, model, opt, sched, step: int, cfg: TrainConfig, world: int, rank: int) -> None:
+    rngs = [rng_state()]
+    if world > 1:
+        import torch.distributed as dist
+        gathered = [None] * world
+        dist.all_gather_object(gathered, rngs[0])
+        rngs = gathered
+    if rank == 0:
+        checkpoint.save(path, model, opt, step,
+                        extra={"scheduler": sched.state_dict(), "rng": rngs, "train_config": dataclasses.asdict(cfg)})
+    if world > 1:
+        import torch.distributed as dist
+        dist.barrier()

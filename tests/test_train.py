@@ -1,0 +1,115 @@
+"""Training loop: config validation, overfitting a few frames, exact resume, seeding."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from optigeo.frames import write_frame  # noqa: E402
+from optigeo.train import TrainConfig, train  # noqa: E402
+
+
+def make_planes_dataset(root, n: int = 8, seed: int = 0, h: int = 64, w: int = 96):
+    """n analytic frames: a tilted textured wall with a nearer box face, rendered in numpy.
+
+    The RGB carries the geometry (world-anchored checker texture, darker box,
+    shading by depth), so a network can overfit the depth from the image.
+    """
+    rng = np.random.default_rng(seed)
+    K = np.array([[0.8 * w, 0, w / 2], [0, 0.8 * w, h / 2], [0, 0, 1]])
+    v, u = np.mgrid[0:h, 0:w] + 0.5
+    x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
+    names = []
+    for i in range(n):
+        d0, tx, ty = rng.uniform(2.0, 4.0), rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3)
+        depth = d0 / (1 - tx * x - ty * y)  # plane z = d0 + tx X + ty Y
+        x0, y0 = rng.integers(0, w // 2), rng.integers(0, h // 2)
+        box = (u > x0) & (u < x0 + w // 3) & (v > y0) & (v < y0 + h // 3)
+        zbox = rng.uniform(0.8, 1.6)
+        depth = np.where(box, zbox, depth).astype(np.float32)
+        X, Y = x * depth, y * depth
+        checker = ((np.floor(X * 4) + np.floor(Y * 4)) % 2).astype(np.float32)
+        shade = np.clip(1.5 / depth, 0, 1)
+        base = np.stack([0.3 + 0.5 * checker, 0.4 + 0.2 * checker, 0.6 - 0.3 * checker], -1)
+        base[box] = [0.8, 0.3, 0.2]
+        rgb = (255 * np.clip(base * shade[..., None] + 0.1, 0, 1)).astype(np.uint8)
+        name = f"frame_{i:03d}"
+        write_frame(root / name, rgb, depth, K, {"label_type": "synthetic", "seed": i, "world": "planes"})
+        names.append(name)
+    (root / "index.txt").write_text("\n".join(names) + "\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def planes(tmp_path_factory):
+    return make_planes_dataset(tmp_path_factory.mktemp("planes"))
+
+
+def _cfg(data, out, **kw) -> TrainConfig:
+    base = dict(model="optigeo-r18", data=[str(data)], out=str(out), steps=6, batch_size=4,
+                lr_encoder=1e-3, lr_head=1e-3, amp="none", ckpt_every=1000, log_every=1,
+                progress=False, seed=3, loss={})
+    base.update(kw)
+    return TrainConfig.from_dict(base)
+
+
+@pytest.mark.parametrize("field,value", [("steps", 0), ("batch_size", 0), ("amp", "fp8"), ("lr_head", -1.0),
+                                         ("grad_clip", -1.0), ("device", "tpu")])
+def test_config_rejects_bad_values(field, value, tmp_path):
+    with pytest.raises(ValueError, match=field):
+        _cfg(tmp_path, tmp_path / "o", **{field: value})
+
+
+def test_config_rejects_unknown_model_and_fields(tmp_path):
+    with pytest.raises(ValueError, match="optigeo-r18"):
+        _cfg(tmp_path, tmp_path / "o", model="nope")
+    with pytest.raises(ValueError, match="bogus"):
+        TrainConfig.from_dict({"model": "optigeo-r18", "data": ["x"], "out": "o", "bogus": 1})
+
+
+def test_resume_reproduces_uninterrupted_run(planes, tmp_path):
+    full = train(_cfg(planes, tmp_path / "full", steps=6))
+    half = train(_cfg(planes, tmp_path / "split", steps=3))
+    assert half.final_step == 3
+    with pytest.raises(FileExistsError):
+        train(_cfg(planes, tmp_path / "split", steps=6))
+    rest = train(_cfg(planes, tmp_path / "split", steps=6), resume=True)
+    assert rest.start_step == 3 and rest.steps_run == [4, 5, 6]
+    np.testing.assert_allclose(half.losses + rest.losses, full.losses, rtol=1e-6, atol=0)
+    logged = [json.loads(line)["loss"] for line in (tmp_path / "split" / "losses.jsonl").read_text().splitlines()]
+    np.testing.assert_allclose(logged, full.losses, rtol=1e-6)
+    saved = json.loads((tmp_path / "split" / "config.json").read_text())
+    assert saved["steps"] == 6 and saved["model"] == "optigeo-r18"
+    assert (tmp_path / "split" / "tb").is_dir()
+
+
+def test_resume_refuses_changed_config(planes, tmp_path):
+    train(_cfg(planes, tmp_path / "o", steps=1))
+    with pytest.raises(ValueError, match="lr_head"):
+        train(_cfg(planes, tmp_path / "o", steps=2, lr_head=5e-4), resume=True)
+
+
+def test_same_seed_same_losses_other_seed_differs(planes, tmp_path):
+    a = train(_cfg(planes, tmp_path / "a", steps=2))
+    b = train(_cfg(planes, tmp_path / "b", steps=2))
+    c = train(_cfg(planes, tmp_path / "c", steps=2, seed=4))
+    assert a.losses == b.losses
+    assert a.losses != c.losses
+
+
+def test_overfit_fast_clear_drop(planes, tmp_path):
+    """A short run on 8 frames must at least halve the loss (the slow test asks 10x)."""
+    res = train(_cfg(planes, tmp_path / "o", steps=40, batch_size=8))
+    first, last = np.mean(res.losses[:3]), np.mean(res.losses[-3:])
+    assert last < 0.5 * first, (first, last)
+
+
+@pytest.mark.slow
+def test_overfit_eight_frames_tenfold(planes, tmp_path):
+    res = train(_cfg(planes, tmp_path / "o", steps=300, batch_size=8, amp="bf16"))
+    first, last = np.mean(res.losses[:5]), np.mean(res.losses[-5:])
+    assert last < 0.1 * first, (first, last)
