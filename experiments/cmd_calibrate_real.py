@@ -28,7 +28,11 @@ def world_frames(n_scenes: int, seed: int, size: tuple[int, int] = (424, 240)) -
 
     from sim.camera import CameraSpec
     from sim.render import MujocoRenderer
-    from worlds import build_world
+
+    try:
+        from worlds import build_world
+    except ImportError:
+        raise ValueError("worlds.build_world is not available yet; run with --source synthetic") from None
 
     frames = []
     for s in range(seed, seed + n_scenes):

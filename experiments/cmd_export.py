@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from optigeo.checkpoint import load_model
     from optigeo.export import ExportConfig, export_onnx
 
-    torch.set_num_threads(min(2, torch.get_num_threads()))
+    torch.set_num_threads(1)  # OpenMP spinning stalls on a shared CPU; export is not timing-critical
     cfg = ExportConfig(tokens=args.tokens, aspect=args.aspect, opset=args.opset)
     model = load_model(args.checkpoint, expect=args.expect)
     report = export_onnx(model, args.out, cfg)

@@ -131,8 +131,8 @@ def _bar_figure(path: Path, results: dict, scenes: list[str]) -> None:
             p = k / n if n else 0.0
             a, b = wilson_interval(k, n) if n else (0.0, 0.0)
             rates.append(p)
-            lo.append(p - a)
-            hi.append(b - p)
+            lo.append(max(0.0, p - a))
+            hi.append(max(0.0, b - p))
         ax.bar(x + (i - (len(sources) - 1) / 2) * width, rates, width, yerr=[lo, hi], capsize=3, label=source)
     ax.set_xticks(x, groups)
     ax.set_ylim(0, 1.05)

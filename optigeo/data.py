@@ -9,6 +9,8 @@ An item is a dict:
     points       (H, W, 3) float32 ground-truth point map (OpenCV camera frame,
                  metres) from depth and K; 0 where `mask` is False
     mask         (H, W) bool, valid ground truth (finite depth > 0)
+    sky          (H, W) bool, ground truth says "no surface" (+inf); neither this
+                 nor `mask` = unknown
     K            (3, 3) float32 intrinsics in pixels at the output resolution
     label_type   str
     transparent  (H, W) bool transparent-object mask (all False when the
@@ -39,6 +41,7 @@ def sample_to_arrays(s: Sample) -> dict:
         "image": np.ascontiguousarray(s.rgb.transpose(2, 0, 1), dtype=np.float32) / 255.0,
         "points": points.astype(np.float32),
         "mask": valid,
+        "sky": np.isposinf(s.depth),
         "K": s.K.astype(np.float32),
         "label_type": s.label_type,
         "transparent": s.masks.get("transparent", np.zeros((h, w), bool)),

@@ -1,0 +1,15 @@
+"""Robot-agnostic navigation: depth sources, costmap layers, global planner, controller,
+recovery, and the `Navigator` that ties them together. numpy / scipy / scikit-image
+only (no MuJoCo, no sim, no worlds), so the same code could drive a real robot."""
+
+from planners.config import (ControllerConfig, CostmapConfig, NavConfig, PlannerConfig, RecoveryConfig,
+                             RobotConfig)
+from planners.costmap import CostGrid, LayeredCostmap, inflation_cost
+from planners.depth_sources import DepthSource, make_depth_source
+from planners.global_planner import plan
+from planners.navigator import Navigator
+from planners.types import Command, GridMap, NavDebug, Obs, Pose2D
+
+__all__ = ["ControllerConfig", "CostmapConfig", "NavConfig", "PlannerConfig", "RecoveryConfig", "RobotConfig",
+           "CostGrid", "LayeredCostmap", "inflation_cost", "DepthSource", "make_depth_source", "plan",
+           "Navigator", "Command", "GridMap", "NavDebug", "Obs", "Pose2D"]

@@ -11,8 +11,10 @@ import math
 from dataclasses import dataclass, field, fields
 
 
-def _check(obj: object, name: str, lo: float, hi: float, *, lo_open: bool = False) -> None:
+def _check(obj: object, name: str, lo: float, hi: float, *, lo_open: bool = False, integer: bool = False) -> None:
     value = getattr(obj, name)
+    if integer and (not isinstance(value, int) or isinstance(value, bool)):
+        raise ValueError(f"{type(obj).__name__}.{name}: {value!r} must be an integer in [{lo}, {hi}]")
     ok = (lo < value if lo_open else lo <= value) and value <= hi
     if not ok or isinstance(value, bool):
         left = "(" if lo_open else "["
@@ -72,7 +74,7 @@ class CostmapConfig:
         _check(self, "obstacle_max_range", 0.0, 50.0, lo_open=True)
         _check(self, "obstacle_min_range", 0.0, self.obstacle_max_range)
         _check(self, "raytrace_max_range", 0.0, 50.0)
-        _check(self, "pixel_stride", 1, 64)
+        _check(self, "pixel_stride", 1, 64, integer=True)
         _check(self, "inflation_radius", 0.0, 10.0)
         _check(self, "cost_scaling_factor", 0.0, 100.0, lo_open=True)
 
@@ -151,7 +153,7 @@ class RecoveryConfig:
     movement_time_allowance: float = 10.0  # s, progress checker
 
     def __post_init__(self) -> None:
-        _check(self, "number_of_retries", 0, 1000)
+        _check(self, "number_of_retries", 0, 1000, integer=True)
         _check(self, "spin_dist", 0.0, 4 * math.pi)
         _check(self, "max_rotational_vel", 0.0, 10.0, lo_open=True)
         _check(self, "min_rotational_vel", 0.0, self.max_rotational_vel)

@@ -11,8 +11,8 @@ Per update (Nav2 ObstacleLayer semantics, all vectorised):
 2. mark: returns with min_obstacle_height <= z <= max_obstacle_height and 3D range
    in [obstacle_min_range, obstacle_max_range) become lethal. Marks win over clears.
 
-Rays sharing an end cell draw the same line, so they are traced once (to that
-cell's centre); this is exact at cell level and keeps an update at ~ms scale.
+Rays sharing an azimuth (within 0.25 deg) clear the union of their segments, which
+is the longest one, so only that ray is traced; this keeps an update at ~ms scale.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import numpy as np
 
 from planners.config import CostmapConfig
 from planners.pointcloud import RayCache, check_camera
+
+AZIMUTH_BIN = np.deg2rad(0.25)  # rad, clearing rays are merged per bin of this width
 
 
 class ObstacleLayer:
@@ -39,6 +41,7 @@ class ObstacleLayer:
         self.offset = (0, 0)
         self._centred = False
         self._rays = RayCache()
+        self._geom: _RayGeometry | None = None
 
     @property
     def origin(self) -> tuple[float, float]:
@@ -72,55 +75,97 @@ class ObstacleLayer:
         check_camera(depth, K, T_world_cam)
         if not self._centred:
             raise RuntimeError("ObstacleLayer.update before recentre")
-        cfg, s = self.cfg, self.cfg.pixel_stride
+        cfg = self.cfg
         T = np.asarray(T_world_cam, dtype=np.float64)
         o = T[:3, 3]
-        rays = self._rays.get(K, depth.shape, s) @ T[:3, :3].T  # (N, 3) world, per unit depth
-        d = depth[::s, ::s].ravel().astype(np.float64)
+        g = self._geometry(K, depth.shape, T[:3, :3])
+        c, s = np.cos(g.yaw), np.sin(g.yaw)
+        d = depth[::cfg.pixel_stride, ::cfg.pixel_stride].ravel().astype(np.float64)
         valid = np.isfinite(d) & (d > 0)
         win = np.array(self.origin)
-        self._clear(o, rays, d, valid, win)
-        p = o + d[valid, None] * rays[valid]
-        z = p[:, 2]
-        r2 = np.sum((p - o) ** 2, axis=1)
+        self._clear(o, g, d, valid, win)
+        dv = d[valid]
+        z = o[2] + dv * g.rays[valid, 2]
+        r2 = dv * dv * g.norm2[valid]
         keep = ((z >= cfg.min_obstacle_height) & (z <= cfg.max_obstacle_height)
                 & (r2 < cfg.obstacle_max_range ** 2) & (r2 >= cfg.obstacle_min_range ** 2))
-        cells = np.floor((p[keep, :2] - win) / self.res).astype(np.int64)
-        inside = np.all((cells >= 0) & (cells < self.n), axis=1)
-        self.grid[cells[inside, 1], cells[inside, 0]] = True
+        rx, ry, dk = g.rays[valid, 0][keep], g.rays[valid, 1][keep], dv[keep]
+        col = np.floor((o[0] + dk * (c * rx - s * ry) - win[0]) / self.res).astype(np.int64)
+        row = np.floor((o[1] + dk * (s * rx + c * ry) - win[1]) / self.res).astype(np.int64)
+        inside = (col >= 0) & (col < self.n) & (row >= 0) & (row < self.n)
+        self.grid[row[inside], col[inside]] = True
 
-    def _clear(self, o: np.ndarray, rays: np.ndarray, d: np.ndarray, valid: np.ndarray, win: np.ndarray) -> None:
+    def _geometry(self, K: np.ndarray, shape: tuple[int, int], R: np.ndarray) -> "_RayGeometry":
+        """Ray geometry in the yaw-free 'mount' frame, cached while K and the camera's
+        tilt stay the same (a planar base only changes yaw)."""
+        fwd = R[:2, 2] if np.hypot(R[0, 2], R[1, 2]) > 1e-6 else R[:2, 0]
+        yaw = float(np.arctan2(fwd[1], fwd[0]))
+        c, s = np.cos(yaw), np.sin(yaw)
+        mount = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
+        g = self._geom
+        rays_cam = self._rays.get(K, shape, self.cfg.pixel_stride)
+        if g is None or g.rays_cam is not rays_cam or not np.allclose(g.mount, mount, rtol=0.0, atol=1e-9):
+            g = self._geom = _RayGeometry(rays_cam, mount, self.cfg.raytrace_max_range)
+        g.yaw = yaw
+        return g
+
+    def _clear(self, o: np.ndarray, g: "_RayGeometry", d: np.ndarray, valid: np.ndarray, win: np.ndarray) -> None:
         cfg, res = self.cfg, self.res
-        if cfg.raytrace_max_range <= 0:
+        if cfg.raytrace_max_range <= 0 or g.n_bins == 0:
             return
-        use = valid if not cfg.clear_missing_returns else np.ones_like(valid)
-        rays, d, valid = rays[use], d[use], valid[use]
-        h = np.hypot(rays[:, 0], rays[:, 1])
-        w = rays[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            s_range = np.where(h > 1e-9, cfg.raytrace_max_range / h, 0.0)
-            s_floor = np.where(w < 0, -o[2] / w, np.inf)
-            s_top = np.where(w > 0, (cfg.max_obstacle_height - o[2]) / w, np.inf)
-        s_geom = np.minimum(np.minimum(s_range, s_floor), s_top)
+            s_floor = np.where(g.rays[:, 2] < 0, -o[2] / g.rays[:, 2], np.inf)
+            s_top = np.where(g.rays[:, 2] > 0, (cfg.max_obstacle_height - o[2]) / g.rays[:, 2], np.inf)
+        s_geom = np.minimum(np.minimum(g.s_range, s_floor), s_top)
         s_ret = np.where(valid, d, np.inf)
         exclusive = s_ret <= s_geom  # the ray ends at its return: keep the end cell
-        s_end = np.maximum(np.minimum(s_ret, s_geom), 0.0)
-        end = (o[:2] + s_end[:, None] * rays[:, :2] - win) / res  # window cell units
-        end_cell = np.floor(end).astype(np.int64)
-        big = 4 * self.n + 8
-        key = ((end_cell[:, 1] + 2 * self.n) * big + (end_cell[:, 0] + 2 * self.n)) * 2 + exclusive
-        key, first = np.unique(key, return_index=True)
-        end_cell, exclusive = end_cell[first], exclusive[first]
+        extent = np.maximum(np.minimum(s_ret, s_geom), 0.0) * g.h  # horizontal metres
+        if not cfg.clear_missing_returns:
+            extent[~valid] = 0.0
+        # Along one azimuth the union of the 2D segments is the longest one: per bin
+        # of AZIMUTH_BIN keep the longest extent (exclusive or not), along the bin's
+        # mean direction (its rays are < 1.5 cm apart at 3 m).
+        e = extent[g.order]
+        ex = exclusive[g.order]
+        m_ex = np.maximum.reduceat(np.where(ex, e, 0.0), g.starts)
+        m_in = np.maximum.reduceat(np.where(ex, 0.0, e), g.starts)
+        length = np.maximum(m_ex, m_in)
+        use = length > 0
+        length, excl, dirs = length[use], (m_ex > m_in)[use], g.dirs[use]
+        c, s = np.cos(g.yaw), np.sin(g.yaw)
+        dx, dy = c * dirs[:, 0] - s * dirs[:, 1], s * dirs[:, 0] + c * dirs[:, 1]
         start = (o[:2] - win) / res
-        target = end_cell + 0.5
-        delta = target - start
+        delta = np.stack([dx * length, dy * length], axis=1) / res
+        end_cell = np.floor(start + delta).astype(np.int64)
         steps = np.ceil(np.max(np.abs(delta), axis=1)).astype(np.int64) + 1
         k = np.arange(int(steps.max()) + 1 if steps.size else 1)
         t = k[None, :] / steps[:, None]
         ok = k[None, :] <= steps[:, None]
-        pts = np.floor(start + t[..., None] * delta[:, None, :]).astype(np.int64)  # (U, L, 2) col,row
-        at_end = np.all(pts == end_cell[:, None, :], axis=2)
-        ok &= ~(at_end & exclusive[:, None])
-        ok &= np.all((pts >= 0) & (pts < self.n), axis=2)
-        sel = pts[ok]
-        self.grid[sel[:, 1], sel[:, 0]] = False
+        cols = np.floor(start[0] + t * delta[:, :1]).astype(np.int64)  # (U, L)
+        rows = np.floor(start[1] + t * delta[:, 1:]).astype(np.int64)
+        at_end = (cols == end_cell[:, :1]) & (rows == end_cell[:, 1:])
+        ok &= ~(at_end & excl[:, None])
+        ok &= (cols >= 0) & (cols < self.n) & (rows >= 0) & (rows < self.n)
+        self.grid[rows[ok], cols[ok]] = False
+
+
+class _RayGeometry:
+    """Per-ray quantities in the mount frame (world axes with the camera yaw removed)."""
+
+    def __init__(self, rays_cam: np.ndarray, mount: np.ndarray, raytrace_max_range: float) -> None:
+        self.rays_cam, self.mount, self.yaw = rays_cam, mount, 0.0
+        self.rays = rays_cam @ mount.T  # (N, 3) per unit depth
+        self.norm2 = np.sum(self.rays ** 2, axis=1)
+        self.h = np.hypot(self.rays[:, 0], self.rays[:, 1])
+        with np.errstate(divide="ignore"):
+            self.s_range = np.where(self.h > 1e-9, raytrace_max_range / self.h, 0.0)  # depth units
+        b = np.floor(np.arctan2(self.rays[:, 1], self.rays[:, 0]) / AZIMUTH_BIN).astype(np.int64)
+        self.order = np.argsort(b, kind="stable")
+        bs = b[self.order]
+        self.starts = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]]) if bs.size else np.zeros(0, np.int64)
+        self.n_bins = int(self.starts.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = self.rays[:, :2] / self.h[:, None]
+        unit = np.nan_to_num(unit)[self.order]
+        sums = np.add.reduceat(unit, self.starts, axis=0) if bs.size else np.zeros((0, 2))
+        self.dirs = sums / np.maximum(np.hypot(sums[:, 0], sums[:, 1]), 1e-12)[:, None]

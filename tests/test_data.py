@@ -140,6 +140,7 @@ def test_frames_dataset_items_and_determinism(tmp_path):
     assert item["mask"].shape == (h, w) and item["K"].shape == (3, 3) and item["label_type"] == "synthetic"
     assert 0.0 <= float(item["image"].min()) and float(item["image"].max()) <= 1.0
     assert item["has_transparent"] and item["transparent"].any()
+    assert not (item["sky"] & item["mask"]).any()
     a, b = ds.arrays(1), TorchDepthDataset(root, cfg, seed=5).arrays(1)
     for k in ("image", "points", "K", "transparent"):
         np.testing.assert_array_equal(a[k], b[k])
@@ -189,3 +190,21 @@ def test_bad_dataset_errors(tmp_path):
         ds[0]
     with pytest.raises(ValueError, match="unknown dataset layout"):
         detect_layout(tmp_path / "f000")
+
+
+def test_mixture_dataloader_batches(tmp_path):
+    torch = pytest.importorskip("torch")
+    from optigeo.data import MixtureDataset
+
+    cfg = AugmentConfig(tokens=48, patch=8, aspect=4 / 3)
+    a = TorchDepthDataset(make_frames(tmp_path / "a", 2), cfg, seed=1)
+    b = TorchDepthDataset(make_frames(tmp_path / "b", 3), cfg, seed=2)
+    mix = MixtureDataset([a, b], [1.0, 3.0])
+    loader = torch.utils.data.DataLoader(mix, batch_size=4, sampler=mix.sampler(seed=7))
+    batch = next(iter(loader))
+    h, w = size_for_tokens(48, 4 / 3, 8)
+    assert batch["image"].shape == (4, 3, h, w) and batch["points"].shape == (4, h, w, 3)
+    assert batch["K"].shape == (4, 3, 3) and len(batch["label_type"]) == 4
+    keys = [mix.sampler(seed=7).key(k) for k in range(4)]
+    np.testing.assert_array_equal(batch["dataset"].numpy(), [d for d, _, _ in keys])
+    np.testing.assert_array_equal(batch["image"][0].numpy(), mix.arrays(keys[0])["image"])

@@ -104,10 +104,15 @@ def test_tof_noise_follows_nguyen_law():
 
 @pytest.mark.parametrize("preset", PHYSICAL)
 def test_range_limits_zero_out(preset):
-    cfg = PRESETS[preset]
-    for z in (0.5 * cfg.min_range, cfg.max_range * 1.2):
-        depth = DepthSensor(cfg).measure(plane_frame(z), np.random.default_rng(0))
-        assert (depth == 0).all(), z
+    # noise off, so the range cut is tested exactly (far-range stereo noise is metres)
+    cfg = sensor_config(preset, subpixel_std=0.0, tof_noise_a=0.0, tof_noise_b=0.0, opaque_dropout_prob=0.0,
+                        signal_range=1e6)
+    sensor = DepthSensor(cfg)
+    for z in (0.9 * cfg.min_range, cfg.max_range * 1.1):
+        assert (sensor.measure(plane_frame(z), np.random.default_rng(0)) == 0).all(), z
+    z = 0.5 * (cfg.min_range + min(cfg.max_range, 4.0))
+    inside = sensor.measure(plane_frame(z), np.random.default_rng(0))
+    assert np.mean(inside > 0) > 0.7 and np.allclose(inside[inside > 0], z, rtol=0.01)
 
 
 @pytest.mark.parametrize("preset", PHYSICAL)
@@ -161,9 +166,12 @@ def test_stereo_occlusion_hole_left_of_foreground():
 
 def test_specular_metal_drops_near_normal():
     frame = region_frame(2.0, 1.0, "specular", box=(0.45, 0.55, 0.4, 0.6))
-    _, kind = _measure("d435", frame, specular_dropout_prob=0.0)
     spec = frame.mask("specular")
-    assert (kind[spec] == DROPOUT).all()  # a frontal metal plate sits inside the highlight lobe
+    inner = spec & np.roll(spec, 3, 0) & np.roll(spec, -3, 0) & np.roll(spec, 3, 1) & np.roll(spec, -3, 1)
+    _, kind = _measure("d435", frame, specular_dropout_prob=0.0, specular_lobe_deg=15.0)
+    assert (kind[inner] == DROPOUT).all()  # a frontal metal plate sits inside the highlight lobe
+    _, kind = _measure("d435", frame, specular_dropout_prob=0.0, specular_lobe_deg=0.0)
+    assert np.mean(kind[inner] == SURFACE) > 0.9  # outside the lobe and not grazing: returns
 
 
 def test_incidence_and_fresnel():
@@ -182,3 +190,35 @@ def test_incidence_and_fresnel():
 def test_smooth_field_is_unit_normal():
     g = np.stack([smooth_normal(np.random.default_rng(i), (60, 100), 8.0) for i in range(200)])
     assert abs(g.mean()) < 0.05 and abs(g.std() - 1) < 0.05
+
+
+def _rendered_glass_door_frame():
+    mujoco = pytest.importorskip("mujoco")
+    try:
+        from sim.render import MujocoRenderer
+        from sim.camera import CameraSpec
+        from worlds.study_scenes import glass_door_scene
+    except ImportError as exc:  # other helpers' modules not written yet
+        pytest.skip(f"renderer or glass_door world missing: {exc}")
+    world = glass_door_scene(0)
+    data = mujoco.MjData(world.model)
+    mujoco.mj_forward(world.model, data)
+    renderer = MujocoRenderer(world.model, CameraSpec(424, 240))
+    try:
+        return renderer.render(data, world.views[0])
+    finally:
+        renderer.close()
+
+
+def test_d435_on_rendered_glass_door():
+    frame = _rendered_glass_door_frame()
+    depth, kind = _measure("d435", frame, seed=0)
+    tr, z = frame.mask("transparent"), frame.depth
+    assert tr.sum() > 1000
+    wrong = (depth[tr] == 0) | (np.abs(depth[tr] - z[tr]) > 0.1 * z[tr])
+    assert wrong.mean() >= 0.8
+    assert np.mean(kind[tr] == LEAK) > max(np.mean(kind[tr] == DROPOUT), np.mean(kind[tr] == SURFACE))
+    op = frame.mask("opaque") & (z >= 0.3) & (z <= 3.0)
+    ok = depth[op] > 0
+    assert ok.mean() >= 0.9
+    assert np.median(np.abs(depth[op][ok] - z[op][ok]) / z[op][ok]) <= 0.02

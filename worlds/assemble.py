@@ -16,7 +16,7 @@ from worlds.world import Pose2D, Region, World
 def room_materials(b: Builder, prefix: str = "room") -> dict[str, str]:
     """Random wall (textured), floor (checker tiles) and ceiling (plain) materials."""
     return {"wall": b.textured(f"{prefix}_wall", "gradient" if b.rng.random() < 0.5 else "flat", 0.5),
-            "floor": b.textured(f"{prefix}_floor", "checker", 1.0),
+            "floor": b.textured(f"{prefix}_floor", "checker", 2.0),
             "ceiling": b.plain(f"{prefix}_ceiling", b.colour(0.75, 0.95))}
 
 
@@ -56,14 +56,17 @@ def _plain(v):
     return v
 
 
-def finish_world(b: Builder, name: str, seed: int, views: list[np.ndarray], layout: dict,
+def finish_world(b: Builder, name: str, seed: int, views, layout: dict,
                  start: Pose2D | None = None, goal: tuple[float, float] | None = None,
                  start_region: Region | None = None, goal_region: Region | None = None) -> World:
     """Compile the builder and wrap everything into a `World`.
 
+    `views` is a list of T_world_cam or a callable(model) -> list.
     params = {"layout": layout, "materials": ..., "lights": ..., "start", "goal"}.
     """
     spec, model, xml = b.finish()
+    if callable(views):  # views that need the compiled model (line-of-sight checks)
+        views = views(model)
     params = {"layout": layout, **b.params}
     if start is not None:
         params["start"] = list(start)

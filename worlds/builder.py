@@ -176,19 +176,32 @@ class Builder:
                           pos=list(pos), quat=yaw_quat(yaw))
 
     # -- lights and camera ---------------------------------------------------
-    def lights(self, xmin: float, xmax: float, ymin: float, ymax: float, height: float) -> None:
-        """1-3 ceiling lights (no shadows) at random positions over the rectangle."""
+    def lights(self, xmin: float, xmax: float, ymin: float, ymax: float, height: float,
+               max_lights: int | None = None) -> None:
+        """1-3 ceiling lights (no shadows) over the rectangle: the first directional
+        and tilted (so glass shows highlights), the others point lights."""
         lo, hi = self.appearance.n_lights
-        for i in range(int(self.rng.integers(lo, hi + 1))):
+        hi = min(hi, max_lights) if max_lights is not None else hi
+        for i in range(int(self.rng.integers(lo, max(lo, hi) + 1))):
             pos = [self.uniform(xmin, xmax), self.uniform(ymin, ymax), _r(height - 0.1)]
             level = self.uniform(*self.appearance.light_intensity)
             warm = self.uniform(-0.08, 0.08)
             diffuse = [_r(level * (1 + warm)), _r(level), _r(level * (1 - warm))]
-            self.spec.worldbody.add_light(name=f"light{i}", pos=pos, dir=[0.0, 0.0, -1.0],
-                                          diffuse=diffuse, specular=[0.3, 0.3, 0.3],
-                                          castshadow=False, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+            tilt = [self.uniform(-0.6, 0.6), self.uniform(-0.6, 0.6), -1.0]
+            self.spec.worldbody.add_light(name=f"light{i}", pos=pos, dir=tilt, diffuse=diffuse,
+                                          specular=[0.5, 0.5, 0.5], castshadow=False,
+                                          type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
                                           if i == 0 else mujoco.mjtLightType.mjLIGHT_POINT)
-            self.params["lights"].append({"pos": pos, "diffuse": diffuse})
+            self.params["lights"].append({"pos": pos, "dir": tilt, "diffuse": diffuse})
+
+    def spot(self, name: str, pos: Sequence[float], target: Sequence[float]) -> None:
+        """A focus spot light (no shadows) from `pos` toward `target`."""
+        d = (np.asarray(target, float) - np.asarray(pos, float)).tolist()
+        level = self.uniform(*self.appearance.light_intensity)
+        self.spec.worldbody.add_light(name=name, pos=list(pos), dir=d, diffuse=[level] * 3,
+                                      specular=[0.6, 0.6, 0.6], castshadow=False, cutoff=45.0,
+                                      type=mujoco.mjtLightType.mjLIGHT_SPOT)
+        self.params["lights"].append({"pos": list(pos), "dir": d, "diffuse": [level] * 3, "spot": True})
 
     def finish(self) -> tuple[mujoco.MjSpec, mujoco.MjModel, str]:
         """Add the `view` camera, compile, and return (spec, model, xml)."""

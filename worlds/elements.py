@@ -137,11 +137,13 @@ def glass_door(b: Builder, name: str, p0: Sequence[float], p1: Sequence[float], 
 
 
 def glass_partition(b: Builder, name: str, p0: Sequence[float], p1: Sequence[float], height: float,
-                    n_panes: int, joint: float = 0.006, fittings: bool = True) -> dict:
+                    n_panes: int, joint: float = 0.0, fittings: bool = True) -> dict:
     """Frameless glass wall of `n_panes` panes from p0 to p1, floor (z = 0.005) to `height`.
 
     Panes are `name/pane<k>`; optional metal patch fittings near the top
     (`name/fitting<k>`, above 1.9 m so they stay out of the robot's band).
+    `joint` is the gap between panes (m); the default 0 abuts them so no ray or
+    robot slips through a seam.
     """
     p0, t, length, yaw = _along(p0, p1)
     thick = b.uniform(0.008, 0.012)

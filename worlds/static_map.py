@@ -6,6 +6,9 @@ A cell is occupied when its centre lies in the horizontal footprint of a geom's
 slice inside the height band [z_min, z_max]. Boxes (and meshes, by their
 oriented bounding box) are rasterised exactly for any orientation; vertical
 cylinders exactly; tilted cylinders by sampling the band every 1 cm.
+Geoms thinner than a cell (a 1 cm glass pane on a 5 cm grid) would fall between
+cell centres, so every horizontal half-size is raised to at least
+`resolution / sqrt(2)` before the test: thin walls always show as one or two cells.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from typing import Iterable
 import mujoco
 import numpy as np
 
-from worlds.optics import CLASS_INDEX, geom_classes
+from worlds.optics import CLASS_INDEX, OPTICAL_CLASSES, geom_classes
 from worlds.world import StaticMap
 
 NON_TRANSPARENT = ("opaque", "mirror", "specular")
@@ -77,14 +80,14 @@ def _cylinder_cells(px, py, c, R, r, h, z0, z1) -> np.ndarray:
     return occ
 
 
-def footprint_map(model: mujoco.MjModel, classes: Iterable[str] = NON_TRANSPARENT,
+def footprint_map(model: mujoco.MjModel, classes: Iterable[str] = OPTICAL_CLASSES,
                   z_band: tuple[float, float] = (0.03, 0.60), resolution: float = 0.05,
                   margin: float = 0.5, bounds: tuple[float, float, float, float] | None = None) -> StaticMap:
     """Occupancy of the geoms of the given optical classes that reach into `z_band`.
 
     Args:
         model: compiled world (optical classes in geom user data).
-        classes: optical class names to rasterise.
+        classes: optical class names to rasterise (default: all, glass included).
         z_band: (z_min, z_max) metres; geoms entirely outside are ignored.
         resolution: cell size (m).
         margin: extra border (m) around the bounding rectangle of all geoms.
@@ -128,11 +131,15 @@ def footprint_map(model: mujoco.MjModel, classes: Iterable[str] = NON_TRANSPAREN
         px, py = np.meshgrid(ox + (np.arange(j0, j1) + 0.5) * resolution,
                              oy + (np.arange(i0, i1) + 0.5) * resolution)
         box = _geom_boxes(model, data, g)
+        min_half = resolution / np.sqrt(2.0)
         if box is not None:
-            cells = _box_cells(px, py, *box, z0, z1)
+            c_box, R, half = box
+            horizontal = np.abs(R[2]) < 0.7  # local axes lying mostly in the floor plane
+            half = np.where(horizontal, np.maximum(half, min_half), half)
+            cells = _box_cells(px, py, c_box, R, half, z0, z1)
         elif model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
             R = data.geom_xmat[g].reshape(3, 3)
-            cells = _cylinder_cells(px, py, c, R, model.geom_size[g, 0], model.geom_size[g, 1], z0, z1)
+            cells = _cylinder_cells(px, py, c, R, max(model.geom_size[g, 0], min_half), model.geom_size[g, 1], z0, z1)
         else:  # spheres, capsules, ellipsoids: bounding disc
             cells = (px - c[0]) ** 2 + (py - c[1]) ** 2 <= rb * rb
         occ[i0:i1, j0:j1] |= cells

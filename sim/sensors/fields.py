@@ -1,6 +1,7 @@
 """Per-pixel quantities the sensor models need: incidence angle from a depth map,
-Fresnel reflectance, depth discontinuities and a smooth seeded random field.
-All float32 numpy, vectorised; nothing here draws randomness except `smooth_normal`.
+Fresnel reflectance, depth discontinuities, local image contrast and smooth
+seeded random fields. All float32 numpy/OpenCV, vectorised; nothing here draws
+randomness except `smooth_normal` / `lowres_normal`.
 """
 
 from __future__ import annotations
@@ -11,12 +12,13 @@ import cv2
 import numpy as np
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=16)
 def _ray_grid(height: int, width: int, fx: float, fy: float, cx: float, cy: float):
-    """Normalised ray coordinates qx = (u + 0.5 - cx)/fx, qy likewise, float32 (1,W), (H,1)."""
+    """Normalised ray coordinates qx = (u + 0.5 - cx)/fx, qy likewise, float32 (1,W), (H,1),
+    and 1 + qx^2 + qy^2 (H, W)."""
     qx = ((np.arange(width, dtype=np.float64) + 0.5 - cx) / fx).astype(np.float32)[None, :]
     qy = ((np.arange(height, dtype=np.float64) + 0.5 - cy) / fy).astype(np.float32)[:, None]
-    return qx, qy
+    return qx, qy, (qx * qx + qy * qy + np.float32(1.0))
 
 
 def _one_sided_gradient(z: np.ndarray, axis: int) -> np.ndarray:
@@ -30,8 +32,12 @@ def _one_sided_gradient(z: np.ndarray, axis: int) -> np.ndarray:
     fwd[:, -1] = d[:, -1]
     back[:, 1:] = d
     back[:, 0] = d[:, 0]
-    out = np.where(np.abs(fwd) < np.abs(back), fwd, back)
-    return out if axis == 1 else out.T
+    # arithmetic select (back + m (fwd - back)): no branchy np.where on noisy masks
+    take_fwd = (np.abs(fwd) < np.abs(back)).astype(np.float32)
+    fwd -= back
+    fwd *= take_fwd
+    fwd += back
+    return fwd if axis == 1 else fwd.T
 
 
 def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -42,17 +48,27 @@ def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     depth get 0 (grazing).
     """
     h, w = depth.shape
-    qx, qy = _ray_grid(h, w, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    qx, qy, q2 = _ray_grid(h, w, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
     finite = np.isfinite(depth)
     z = np.where(finite, depth, np.float32(0.0)).astype(np.float32, copy=False)
-    with np.errstate(invalid="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         a = _one_sided_gradient(z, 1) * np.float32(K[0, 0])
         b = _one_sided_gradient(z, 0) * np.float32(K[1, 1])
         nz = a * qx + b * qy + z
-        norm2 = (a * a + b * b + nz * nz) * (qx * qx + qy * qy + np.float32(1.0))
+        norm2 = (a * a + b * b + nz * nz) * q2
         cos = z / np.sqrt(norm2)
     cos[~finite | ~np.isfinite(cos)] = 0.0
     return np.clip(cos, 0.0, 1.0, out=cos)
+
+
+def decimated_K(K: np.ndarray, factor: int) -> np.ndarray:
+    """Intrinsics of `image[::factor, ::factor]` (pixel centres at integer + 0.5)."""
+    Kd = np.array(K, np.float64, copy=True)
+    Kd[0, 0] /= factor
+    Kd[1, 1] /= factor
+    Kd[0, 2] = (K[0, 2] - 0.5) / factor + 0.5
+    Kd[1, 2] = (K[1, 2] - 0.5) / factor + 0.5
+    return Kd
 
 
 def fresnel_reflectance(cos_i: np.ndarray, ior: float) -> np.ndarray:
@@ -71,13 +87,27 @@ def depth_edges(z: np.ndarray, jump_rel: float) -> tuple[np.ndarray, np.ndarray]
     Returns boolean (H, W-1) and (H-1, W): |z[a] - z[b]| > jump_rel * min(z[a], z[b]).
     Non-finite or zero depths never count as a jump partner.
     """
+    rel = np.float32(jump_rel)
     with np.errstate(invalid="ignore"):
-        jh = np.abs(z[:, 1:] - z[:, :-1]) > jump_rel * np.minimum(z[:, 1:], z[:, :-1])
-        jv = np.abs(z[1:, :] - z[:-1, :]) > jump_rel * np.minimum(z[1:, :], z[:-1, :])
+        jh = np.abs(z[:, 1:] - z[:, :-1]) > rel * np.minimum(z[:, 1:], z[:, :-1])
+        jv = np.abs(z[1:, :] - z[:-1, :]) > rel * np.minimum(z[1:, :], z[:-1, :])
     return jh, jv
 
 
-@lru_cache(maxsize=8)
+def local_contrast(rgb: np.ndarray, grid: tuple[int, int], window_px: float) -> np.ndarray:
+    """Passive texture the stereo matcher sees: std of the grey level (0-1) inside a
+    `window_px` window, averaged over the cells of a (gh, gw) grid. Float32 (gh, gw)."""
+    h, w = rgb.shape[:2]
+    f = 2 if min(h, w) >= 64 else 1  # half resolution: texture statistics, not detail
+    grey = cv2.cvtColor(rgb[::f, ::f], cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1.0 / 255.0)
+    k = max(3, int(round(window_px / f)) | 1)
+    mean = cv2.blur(grey, (k, k))
+    var = cv2.blur(grey * grey, (k, k)) - mean * mean
+    std = np.sqrt(np.maximum(var, 0.0))
+    return cv2.resize(std, (grid[1], grid[0]), interpolation=cv2.INTER_AREA)
+
+
+@lru_cache(maxsize=16)
 def _bilinear_std(height: int, width: int, lo_h: int, lo_w: int) -> np.ndarray:
     """Std of cv2 bilinear upsampling of iid unit normals, (H, W) float32."""
     def axis_var(n_out: int, n_in: int) -> np.ndarray:
@@ -89,16 +119,34 @@ def _bilinear_std(height: int, width: int, lo_h: int, lo_w: int) -> np.ndarray:
     return np.sqrt(np.outer(axis_var(height, lo_h), axis_var(width, lo_w))).astype(np.float32)
 
 
-def smooth_normal(rng: np.random.Generator, shape: tuple[int, int], blob_px: float) -> np.ndarray:
-    """Spatially correlated field with N(0, 1) marginals, (H, W) float32.
+@lru_cache(maxsize=16)
+def _inv_bilinear_std(height: int, width: int, lo_h: int, lo_w: int) -> np.ndarray:
+    return (1.0 / _bilinear_std(height, width, lo_h, lo_w)).astype(np.float32)
 
-    A low-resolution grid of unit normals (one node per `blob_px` pixels) is
-    upsampled bilinearly and renormalised to unit variance, so `ndtr(g) < p`
-    (or `g < ndtri(p)`) marks a fraction p of pixels, in blobs.
-    """
+
+def field_grid(shape: tuple[int, int], corr_px: float) -> tuple[int, int]:
+    """Node grid (gh, gw) of a smooth field with one node per `corr_px` pixels."""
     h, w = shape
-    lo_h, lo_w = max(2, int(np.ceil(h / blob_px)) + 1), max(2, int(np.ceil(w / blob_px)) + 1)
-    lo = rng.standard_normal((lo_h, lo_w), dtype=np.float32)
-    g = cv2.resize(lo, (w, h), interpolation=cv2.INTER_LINEAR)
-    g /= _bilinear_std(h, w, lo_h, lo_w)
-    return g
+    return max(2, int(np.ceil(h / corr_px)) + 1), max(2, int(np.ceil(w / corr_px)) + 1)
+
+
+def upsample(lo: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear upsampling of a node grid to (H, W) (cv2 pixel-centre convention)."""
+    return cv2.resize(lo, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def lowres_normal(rng: np.random.Generator, shape: tuple[int, int], corr_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth N(0, 1) field and its node grid: ((H, W) float32, (gh, gw) float32).
+
+    A grid of unit normals (one node per `corr_px` pixels) is upsampled bilinearly and
+    renormalised to unit variance, so `g < ndtri(p)` marks a fraction p of pixels, in blobs.
+    """
+    lo = rng.standard_normal(field_grid(shape, corr_px), dtype=np.float32)
+    g = upsample(lo, shape)
+    g *= _inv_bilinear_std(shape[0], shape[1], lo.shape[0], lo.shape[1])
+    return g, lo
+
+
+def smooth_normal(rng: np.random.Generator, shape: tuple[int, int], blob_px: float) -> np.ndarray:
+    """Spatially correlated field with N(0, 1) marginals, (H, W) float32 (see `lowres_normal`)."""
+    return lowres_normal(rng, shape, blob_px)[0]

@@ -107,9 +107,9 @@ class DepthSensor:
 
         glass = cls == _TRANSPARENT
         if glass.any():
-            c = cos[glass].astype(np.float64)
+            c = cos[glass]
             theta = np.degrees(np.arccos(c))
-            r, r0 = fresnel_reflectance(c, cfg.glass_ior), fresnel_reflectance(np.ones(1), cfg.glass_ior)[0]
+            r, r0 = fresnel_reflectance(c, cfg.glass_ior), float(fresnel_reflectance(np.ones(1), cfg.glass_ior)[0])
             lobe = np.exp(-((theta / cfg.glass_specular_lobe_deg) ** 2))
             p_surf = np.clip(cfg.glass_surface_prob * (r / r0) * lobe, 0.0, 1.0)
             p_leak = np.minimum(cfg.glass_leak_prob * ((1 - r) / (1 - r0)) ** 2, 1.0 - p_surf)
@@ -199,24 +199,36 @@ class DepthSensor:
         """Axial noise on valid (finite) depths; NaN stays NaN. Float32 (H, W); fx in px."""
         cfg = self.cfg
         n = rng.standard_normal(z.shape, dtype=np.float32)
-        theta = np.minimum(np.arccos(cos), np.float32(math.radians(89.0)))
+        # The angle term only matters beyond ~45 deg; evaluate it on those pixels.
+        steep = np.flatnonzero(cos < np.float32(0.7071))
+        theta = np.minimum(np.arccos(cos.ravel()[steep]), np.float32(math.radians(89.0)))
         with np.errstate(invalid="ignore", divide="ignore"):
-            graze = np.float32(cfg.grazing_noise) / np.sqrt(z) * (theta / (np.float32(math.pi / 2) - theta)) ** 2
+            graze = np.float32(cfg.grazing_noise) / np.sqrt(z.ravel()[steep]) * (
+                theta / (np.float32(math.pi / 2) - theta)) ** 2
             if cfg.kind == "tof":
-                sigma = np.float32(cfg.tof_noise_a) + np.float32(cfg.tof_noise_b) * (z - np.float32(cfg.tof_noise_z0)) ** 2 + graze
+                sigma = z - np.float32(cfg.tof_noise_z0)
+                sigma *= sigma
+                sigma *= np.float32(cfg.tof_noise_b)
+                sigma += np.float32(cfg.tof_noise_a)
+                sigma.ravel()[steep] += graze
                 out = z + sigma * n
                 if cfg.multipath_gain > 0:
                     out += self._multipath(z)
                 return out
             fb = np.float32(fx * cfg.baseline)
             disp = fb / z
-            s_disp = np.sqrt(np.float32(cfg.subpixel_std) ** 2 + (graze * disp * disp / fb) ** 2)
-            disp = disp + s_disp * n
+            noise = n * np.float32(cfg.subpixel_std)
+            d_s = disp.ravel()[steep]
+            noise.ravel()[steep] = n.ravel()[steep] * np.sqrt(
+                np.float32(cfg.subpixel_std) ** 2 + (graze * d_s * d_s / fb) ** 2)
+            disp += noise
             if cfg.disparity_step > 0:
                 step = np.float32(cfg.disparity_step)
-                disp = np.round(disp / step) * step
-            out = np.where(disp > 0, fb / disp, np.float32(np.nan))
-        return out
+                disp /= step
+                np.round(disp, out=disp)
+                disp *= step
+            disp[disp <= 0] = np.nan
+            return fb / disp
 
     def _multipath(self, z: np.ndarray) -> np.ndarray:
         """ToF multipath bias: positive where a pixel is farther than its

@@ -19,13 +19,13 @@ PRESETS: dict[str, SensorConfig] = {
     "d435": SensorConfig(
         preset="d435", kind="stereo", min_range=0.28, max_range=10.0, baseline=0.050,
         subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.04,
-        glass_surface_prob=0.3, glass_specular_lobe_deg=10.0, glass_leak_prob=0.6,
+        glass_surface_prob=0.2, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "d455": SensorConfig(
         preset="d455", kind="stereo", min_range=0.52, max_range=20.0, baseline=0.095,
         subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.03,
-        glass_surface_prob=0.3, glass_specular_lobe_deg=10.0, glass_leak_prob=0.6,
+        glass_surface_prob=0.2, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "tof": SensorConfig(

@@ -1,0 +1,84 @@
+"""The study: determinism, resume after a kill, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from experiments.cli import main
+from experiments.stats import wilson_interval
+from experiments.study import StudyConfig, read_log, run_study
+from experiments.trial import TrialConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = dict(scenes=("glass_partition",), trials=2, sources=("sensor", "oracle"),
+             trial=TrialConfig(time_limit=25.0))
+
+
+def test_wilson_interval_matches_reference():
+    lo, hi = wilson_interval(7, 50)
+    assert round(lo, 3) == 0.070 and round(hi, 3) == 0.262
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+
+
+def test_same_study_twice_gives_identical_trials(tmp_path):
+    a = run_study(StudyConfig(**SMALL), tmp_path / "a", progress=False)
+    b = run_study(StudyConfig(**SMALL, workers=2), tmp_path / "b", progress=False)
+    assert a["trials"] == b["trials"]
+    assert len(a["trials"]) == 4
+    assert {t["outcome"] for t in a["trials"]} <= {"success", "collision", "timeout"}
+    for name in ("results.json", "trials.jsonl", "report.md", "success.png", "map_glass_partition.png"):
+        assert (tmp_path / "a" / name).is_file(), name
+    json.loads((tmp_path / "a" / "results.json").read_text())
+
+
+def test_killed_study_resumes_to_the_same_results(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "experiments.cli", "study", "--scenes", "glass_partition", "--trials", "2",
+           "--sources", "sensor,oracle", "--time-limit", "25", "--out", str(tmp_path / "k")]
+    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    log = tmp_path / "k" / "trials.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and len(read_log(log)) < 1:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = read_log(log)
+    assert 1 <= len(done_before) < 4, "kill the study midway"
+    assert subprocess.run(cmd + ["--resume"], env=env, cwd=ROOT, capture_output=True).returncode == 0
+    rows = read_log(log)
+    keys = [(r["scene"], r["trial"], r["source"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 4, "no trial run twice"
+    assert rows[: len(done_before)] == done_before
+    resumed = json.loads((tmp_path / "k" / "results.json").read_text())["trials"]
+    fresh = run_study(StudyConfig(**SMALL), tmp_path / "fresh", progress=False)["trials"]
+    assert resumed == fresh
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--scenes", "glass_tunnel"], "unknown scene"),
+    (["--sources", "lidar"], "lidar"),
+    (["--trials", "0"], "trials"),
+    (["--sources", "student:/nonexistent/model.onnx"], "model.onnx"),
+    (["--sensor", "kinect9"], "kinect9"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, message):
+    code = main(["study", "--out", str(tmp_path / "s")] + argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "s" / "results.json").exists()
+
+
+def test_existing_log_needs_resume(tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "trials.jsonl").write_text('{"scene": "x"}\n')
+    assert main(["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1"]) == 2
+    assert (out / "trials.jsonl").read_text() == '{"scene": "x"}\n'
