@@ -1,30 +1,36 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
+# Both create .venv when missing. The demo installs the runtime only (no torch);
+# the tests add the training extra (torch 2.14.1 / torchvision 0.29.1, which pip
+# takes from this machine's disk) and pytest.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-slow install clean
+.PHONY: demo test test-slow install install-train clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-# torch/torchvision are pinned in the [train] extra and come from local disk via pip.
-$(STAMP): pyproject.toml | $(BIN)/python
+$(VENV)/.runtime: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e .
+	touch $@
+
+$(VENV)/.train: pyproject.toml $(VENV)/.runtime
 	$(BIN)/pip install -q -e '.[train,test]'
-	touch $(STAMP)
+	touch $@
 
-install: $(STAMP)
+install: $(VENV)/.runtime
+install-train: $(VENV)/.train
 
-demo: $(STAMP)
+demo: $(VENV)/.runtime
 	$(BIN)/optigeo demo --out runs/demo
 
-test: $(STAMP)
+test: $(VENV)/.train
 	$(BIN)/python -m pytest -q
 
-test-slow: $(STAMP)
+test-slow: $(VENV)/.train
 	$(BIN)/python -m pytest -q -m slow
 
 clean:

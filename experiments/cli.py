@@ -21,6 +21,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "render": "experiments.cmd_render",
     "demo": "experiments.cmd_demo",
     "study": "experiments.cmd_study",
+    "gen-data": "experiments.cmd_gen_data",
     "bench": {
         "sim": "experiments.bench_sim",
         "model": "experiments.bench_model",

@@ -27,8 +27,17 @@ class SensorConfig:
         min_range: measured depths below this are dropped (m; D435 min-Z 0.28).
         max_range: measured depths above this are dropped (m; may be inf).
         baseline: stereo baseline B (m); sets noise, quantisation and occlusion.
-        subpixel_std: stereo disparity noise s (px); sigma_z = z^2 s / (f B).
-        disparity_step: stereo disparity quantisation step (px, 0 = none).
+        subpixel_std: stereo disparity noise s (px at the matching resolution);
+            sigma_z = z^2 s / (f_match B).
+        disparity_step: stereo disparity quantisation step (px at the matching
+            resolution, 0 = none).
+        matching_width: image width (px) at which the stereo matcher runs (the
+            native depth mode, e.g. 848 or 1280 on a D435); its focal
+            f_match = fx * matching_width / frame width sets noise and
+            quantisation. 0 = the rendered frame's width.
+        match_window_px: correlation window of the matcher (px at the matching
+            resolution). Disparity noise is correlated over half a window, and
+            glass pixels within half a window of a glass edge see that edge.
         occlusion_holes: drop pixels the second (right) imager cannot see and
             the left band where the disparity runs off the image (stereo).
         tof_noise_a: ToF axial noise constant term (m), Nguyen et al. 2012 law
@@ -48,8 +57,17 @@ class SensorConfig:
         signal_range: depth at which a fronto-parallel surface's return is weak
             enough to be dropped with chance 1/e; p_drop = exp(-(cos(theta)
             (signal_range / z)^2)^2). inf disables low-signal dropout.
-        opaque_dropout_prob: chance an opaque pixel has no return (dark or
-            absorbing material, matcher failure), drawn in blobs.
+        opaque_dropout_prob: chance an opaque pixel has no return regardless of
+            texture or angle (absorbing material, matcher failure), in blobs.
+        opaque_textureless_prob: extra dropout chance on an opaque surface with no
+            passive texture (white wall, satin sheet: the projected pattern alone
+            is washed out), falling as exp(-(c / texture_contrast)^2) with the
+            local grey-level std c of the RGB frame inside the matching window.
+        texture_contrast: grey-level std (0-1) at which that extra chance has
+            fallen to 1/e.
+        opaque_grazing_deg: opaque surfaces beyond this incidence lose their
+            return progressively (all of it at 90 deg): stretched pattern, weak
+            signal. 90 disables.
         blob_px: correlation length of the smooth random field (px).
         glass_ior: refractive index of glass for the Fresnel reflectance.
         glass_surface_prob: chance of a return from the glass surface itself at
@@ -58,6 +76,10 @@ class SensorConfig:
         glass_leak_prob: chance the return comes from the surface behind the
             glass at normal incidence; scaled by the two-interface Fresnel
             transmission T(theta)^2 / T(0)^2. The remainder is dropout.
+        glass_edge_prob: chance a glass pixel within half a correlation window of
+            a glass edge (silhouette, rim, a depth jump inside the glass) returns
+            the glass surface: the window holds the edge's texture, which wins
+            the match over the background seen through the glass.
         glass_grazing_deg: above this incidence the glass silhouette returns
             nothing (the pattern is refracted away).
         mirror_virtual_prob: chance a mirror pixel returns the virtual depth
@@ -75,6 +97,8 @@ class SensorConfig:
     baseline: float = 0.05
     subpixel_std: float = 0.08
     disparity_step: float = 1.0 / 32.0
+    matching_width: float = 0.0
+    match_window_px: float = 9.0
     occlusion_holes: bool = True
     tof_noise_a: float = 0.0012
     tof_noise_b: float = 0.0019
@@ -88,11 +112,15 @@ class SensorConfig:
     multipath_max: float = 0.05
     signal_range: float = math.inf
     opaque_dropout_prob: float = 0.02
+    opaque_textureless_prob: float = 0.0
+    texture_contrast: float = 0.03
+    opaque_grazing_deg: float = 90.0
     blob_px: float = 12.0
     glass_ior: float = 1.5
     glass_surface_prob: float = 0.3
     glass_specular_lobe_deg: float = 10.0
     glass_leak_prob: float = 0.6
+    glass_edge_prob: float = 0.0
     glass_grazing_deg: float = 75.0
     mirror_virtual_prob: float = 0.9
     specular_lobe_deg: float = 8.0
@@ -138,6 +166,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "baseline": (0.0, 1.0, True),
     "subpixel_std": (0.0, 10.0, False),
     "disparity_step": (0.0, 1.0, False),
+    "matching_width": (0.0, 8192.0, False),
+    "match_window_px": (1.0, 64.0, False),
     "tof_noise_a": (0.0, 1.0, False),
     "tof_noise_b": (0.0, 1.0, False),
     "tof_noise_z0": (0.0, 10.0, False),
@@ -150,11 +180,15 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "multipath_max": (0.0, 10.0, False),
     "signal_range": (0.0, _INF, True),
     "opaque_dropout_prob": (0.0, 1.0, False),
+    "opaque_textureless_prob": (0.0, 1.0, False),
+    "texture_contrast": (0.0, 1.0, True),
+    "opaque_grazing_deg": (0.0, 90.0, True),
     "blob_px": (1.0, 1000.0, False),
     "glass_ior": (1.0, 4.0, True),
     "glass_surface_prob": (0.0, 1.0, False),
     "glass_specular_lobe_deg": (0.0, 90.0, True),
     "glass_leak_prob": (0.0, 1.0, False),
+    "glass_edge_prob": (0.0, 1.0, False),
     "glass_grazing_deg": (0.0, 90.0, True),
     "mirror_virtual_prob": (0.0, 1.0, False),
     "specular_lobe_deg": (0.0, 90.0, False),
