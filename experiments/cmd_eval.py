@@ -14,17 +14,20 @@ Protocol:
 - Alignment (`--align`): fitted once per frame on all valid returns, then applied
   before every region's metrics. `auto` = none for metric predictions (sensor,
   metric models), scale_shift for affine models.
-- Boundary F1: Depth Pro's scale-invariant boundary F1 on the whole frame
-  (prediction holes and unknown ground truth filled with the median valid value so
-  they add no edges); reported in the `all` row.
+- Boundary F1: Depth Pro's scale-invariant boundary F1 (`optigeo.metrics.boundary_f1`)
+  on the whole frame, reported in the `all` row. Pairs touching unknown ground
+  truth are skipped; a pixel without a return has no predicted edge, so sensor
+  holes along object outlines count as missed boundaries (lower recall). When the
+  ground truth itself has no boundary (its self-F1 is not 1, e.g. ClearGrasp's
+  smoothed real D435 ground truth) BF1 is undefined and left out.
 - Numbers are means over frames of per-frame metrics (frames where a region is
-  empty are skipped for that region; `frames` says how many counted).
+  empty are skipped for that region; `frames` says how many counted). A frame
+  whose prediction cannot be aligned (e.g. constant) is listed as not scored.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -89,10 +92,6 @@ def _aligned(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, align: str) ->
     return a * pred + b
 
 
-def _filled(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    return np.where(ok, d, np.median(d[ok])).astype(np.float32)
-
-
 def frame_metrics(pred: np.ndarray, s, align: str, regions: list[str]) -> dict:
     """Per-region metrics of one frame (see the module docstring for the protocol)."""
     from optigeo import metrics
@@ -104,8 +103,11 @@ def frame_metrics(pred: np.ndarray, s, align: str, regions: list[str]) -> dict:
     ret = np.isfinite(pred) & (pred > 0)
     both = gt_ok & ret
     if both.sum() < 2:
-        return {}
-    pred = _aligned(np.where(ret, pred, np.nan), s.depth, both, align)
+        return {"error": "fewer than 2 pixels with both ground truth and a prediction"}
+    try:
+        pred = _aligned(np.where(ret, pred, np.nan), s.depth, both, align)
+    except ValueError as exc:  # degenerate prediction (e.g. constant): the frame scores nothing
+        return {"error": f"alignment failed: {exc}"}
     trans = s.masks.get("transparent")
     masks = {"all": gt_ok, "transparent": None if trans is None else gt_ok & trans,
              "opaque": None if trans is None else gt_ok & ~trans}
@@ -118,7 +120,8 @@ def frame_metrics(pred: np.ndarray, s, align: str, regions: list[str]) -> dict:
         if (m & ret).sum() >= 1:
             row.update(metrics.depth_metrics(pred, s.depth, m & ret, align="none"))
         if r == "all":
-            row["boundary_f1"] = float(metrics.boundary_f1(_filled(pred, both), _filled(s.depth, gt_ok)))
+            if metrics.boundary_f1(s.depth, s.depth) > 0.999:  # gt has edges: F1 defined
+                row["boundary_f1"] = float(metrics.boundary_f1(pred, s.depth))
         out[r] = row
     return out
 
@@ -171,6 +174,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"model {c['model']} ({c['output_type']}), data {c['data']} [{c['layout']}], align {c['align']}")
     print(format_table(result["summary"]))
     print("cover = fraction of ground-truth pixels with a prediction/return; metrics on those pixels.")
+    failed = {name: f["error"] for name, f in result["frames"].items() if "error" in f}
+    for name, why in failed.items():
+        print(f"frame {name} not scored: {why}")
     if args.json:
         from experiments.io import atomic_write_json
 

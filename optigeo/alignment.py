@@ -168,28 +168,31 @@ def _align_anchored(p: np.ndarray, q: np.ndarray, w: np.ndarray, shift: str,
     return best[1], best[2]
 
 
+def _wls(p: np.ndarray, q: np.ndarray, omega: np.ndarray, tmask: np.ndarray) -> tuple[float, np.ndarray]:
+    """Weighted LS for (s, t) with t_c free where tmask, else 0 (centre per coordinate)."""
+    sw = np.maximum(omega.sum(0), 1e-30)
+    mp = (omega * p).sum(0) / sw * tmask
+    mq = (omega * q).sum(0) / sw * tmask
+    pc, qc = p - mp, q - mq
+    s = float((omega * pc * qc).sum()) / max(float((omega * pc * pc).sum()), 1e-30)
+    return s, (mq - s * mp) * tmask
+
+
 def _align_irls(p: np.ndarray, q: np.ndarray, w: np.ndarray, shift: str, trunc: float | None,
                 iters: int = 30, eps: float = 1e-6) -> tuple[float, np.ndarray]:
     tmask = np.array([0.0, 0.0, 1.0]) if shift == "z" else np.ones(3)
     ww = np.repeat(w[:, None], 3, axis=1)
     omega = ww.copy()
-    s, t = 1.0, np.zeros(3)
     for _ in range(iters):
-        sw = omega.sum(0)
-        # Weighted LS for (s, t_c) with t_c free where tmask, else 0: centre per coordinate.
-        mp = np.where(tmask > 0, (omega * p).sum(0) / np.maximum(sw, 1e-30), 0.0)
-        mq = np.where(tmask > 0, (omega * q).sum(0) / np.maximum(sw, 1e-30), 0.0)
-        pc, qc = p - mp, q - mq
-        den = float((omega * pc * pc).sum())
-        if den <= 0:
-            break
-        s = float((omega * pc * qc).sum()) / den
-        t = (mq - s * mp) * tmask
+        s, t = _wls(p, q, omega, tmask)
         r = np.abs(s * p + t - q) * ww
-        omega = ww / np.maximum(r, eps * max(float(np.median(r[ww > 0])) if (ww > 0).any() else 1.0, 1e-12))
+        rv = np.sort(r[ww > 0])
+        med = float(rv[(rv.size - 1) // 2]) if rv.size else 1.0   # lower median, as torch.nanmedian
+        # L1 via reweighting by 1/|r|; truncated terms (r >= trunc) drop out of the fit.
+        omega = ww / np.maximum(r, max(eps * med, 1e-12))
         if trunc is not None:
             omega = np.where(r < trunc, omega, 0.0)
-    return s, t
+    return _wls(p, q, omega, tmask)
 
 
 def align_points_scale_shift(pred: np.ndarray, gt: np.ndarray, weight: np.ndarray, trunc: float | None = 1.0,

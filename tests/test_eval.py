@@ -56,7 +56,8 @@ def test_sensor_baseline_on_cleargrasp(tmp_path, capsys):
     # ... and opaque returns have AbsRel 0.24-0.43%; transparent returns are far worse
     assert 0.002 < s["opaque"]["abs_rel"] < 0.0045
     assert s["transparent"]["abs_rel"] > 5 * s["opaque"]["abs_rel"]
-    assert 0.0 <= s["all"]["boundary_f1"] <= 1.0
+    # the smoothed real ground truth has no depth step > 5% between neighbours: BF1 undefined
+    assert "boundary_f1" not in s["all"]
 
 
 @dataclass(frozen=True)
@@ -133,3 +134,19 @@ def test_nan_intrinsics_frames_exit_2(tmp_path, capsys):
     (data / "f0" / "meta.json").write_text(json.dumps(meta))
     code, _, err = run_eval(capsys, "--model", "sensor", "--data", data)
     assert code == 2 and "f0/meta.json" in err and "non-finite" in err
+
+
+@pytest.mark.parametrize("holes, expect_perfect", [(False, True), (True, False)])
+def test_boundary_f1_reported_when_gt_has_edges(tmp_path, capsys, holes, expect_perfect):
+    depth = plane()
+    depth[20:40, 30:60] = 0.8  # a box in front of the plane: a real depth step
+    box = np.zeros((H, W), bool)
+    box[18:42, 28:62] = True
+    sensor = np.where(box, 0.0, depth) if holes else depth
+    frames.write_frame(tmp_path / "ds" / "f0", np.zeros((H, W, 3), np.uint8), depth, K, {},
+                       sensor_depth=sensor.astype(np.float32), masks={"transparent": box})
+    (tmp_path / "ds" / "index.txt").write_text("f0\n")
+    js = tmp_path / "r.json"
+    assert run_eval(capsys, "--model", "sensor", "--data", tmp_path / "ds", "--json", js)[0] == 0
+    bf1 = json.loads(js.read_text())["summary"]["all"]["boundary_f1"]
+    assert (bf1 == pytest.approx(1.0)) if expect_perfect else (bf1 < 0.5)

@@ -3,6 +3,12 @@ subset, suppl. "Targeted Data Generation Details"): an opaque textured table
 with 3-6 cups and 3-6 wine glasses (plus optional bottles), centre spacing
 >= 0.12 m, in a dressed room, seen from 0.3-1.3 m (the D435's calibrated range)
 at several angles, with an extra focus light on the table.
+
+The views copy ClearGrasp's real D435 capture geometry (handheld / arm camera
+above the table looking down 30-70 deg at a group of objects 0.35-1.3 m away):
+each view aims at a point between one object and the group's centroid, so a
+few objects fill a few percent of the image and the background behind a glass
+is mostly the table top a few cm to ~20 cm behind it.
 """
 
 from __future__ import annotations
@@ -27,8 +33,11 @@ class TabletopConfig:
 
     cups, wine_glasses, bottles: inclusive count ranges.
     spacing: minimum centre distance between glassware (m).
-    view_distance: camera-to-glassware distance range (m).
+    view_distance: camera-to-aim-point distance range (m); the eye also stays
+        within 0.3-1.3 m of the glassware centroid.
     view_elevation_deg: camera elevation above the table plane (degrees).
+    min_clearance: smallest eye-to-glassware distance (m); keeps glass beyond
+        the D435's min-Z (0.28 m).
     n_views: number of orbiting views.
     """
 
@@ -37,8 +46,9 @@ class TabletopConfig:
     wine_glasses: tuple[int, int] = (3, 6)
     bottles: tuple[int, int] = (0, 2)
     spacing: float = 0.12
-    view_distance: tuple[float, float] = (0.3, 1.3)
-    view_elevation_deg: tuple[float, float] = (20.0, 65.0)
+    view_distance: tuple[float, float] = (0.45, 0.95)
+    view_elevation_deg: tuple[float, float] = (30.0, 70.0)
+    min_clearance: float = 0.35
     n_views: int = 6
 
     def __post_init__(self) -> None:
@@ -54,25 +64,47 @@ class TabletopConfig:
         lo, hi = self.view_elevation_deg
         if not 5.0 <= lo <= hi <= 85.0:
             raise ValueError(f"TabletopConfig.view_elevation_deg={self.view_elevation_deg}: expected 5..85")
+        if not 0.0 <= self.min_clearance <= 1.0:
+            raise ValueError(f"TabletopConfig.min_clearance={self.min_clearance}: expected 0..1 m")
         if not 1 <= self.n_views <= 32:
             raise ValueError(f"TabletopConfig.n_views={self.n_views}: expected 1..32")
 
 
+def _clearance(eye: np.ndarray, p: dict, top: float) -> float:
+    """Distance from the eye to the surface of an upright glassware cylinder (m)."""
+    z = min(max(eye[2], top), top + p["height"])
+    return math.hypot(math.hypot(eye[0] - p["x"], eye[1] - p["y"]), eye[2] - z) - p["radius"]
+
+
 def _views(b: Builder, cfg: TabletopConfig, items: list[dict], top: float) -> tuple[list[np.ndarray], list]:
-    """Orbiting views of the glassware centroid; the eye never sits inside an object."""
-    target = np.array([np.mean([p["x"] for p in items]), np.mean([p["y"] for p in items]), top + 0.07])
+    """Views looking down at a group of glassware, orbiting the table; the eye keeps
+    `min_clearance` from every object and 0.3-1.3 m from the glassware centroid."""
+    centroid = np.array([np.mean([p["x"] for p in items]), np.mean([p["y"] for p in items]), top + 0.07])
     az0 = b.uniform(0.0, math.pi / 4)
     views, values = [], []
     for k in range(cfg.n_views):
+        best = None
         for _ in range(100):
+            item = items[int(b.rng.integers(len(items)))]
+            a = b.uniform(0.0, 0.6)
+            target = np.array([(1 - a) * item["x"] + a * centroid[0], (1 - a) * item["y"] + a * centroid[1],
+                               top + 0.07])
             d, el = b.uniform(*cfg.view_distance), math.radians(b.uniform(*cfg.view_elevation_deg))
-            az = az0 + 2 * math.pi * k / cfg.n_views + b.uniform(-0.2, 0.2)
+            az = az0 + 2 * math.pi * k / cfg.n_views + b.uniform(-0.3, 0.3)
             eye = target + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-            if all(math.hypot(eye[0] - p["x"], eye[1] - p["y"]) > p["radius"] + 0.05
-                   or eye[2] > top + p["height"] + 0.05 for p in items):
+            if not 0.3 <= np.linalg.norm(eye - centroid) <= 1.3:
+                continue
+            clear = min(_clearance(eye, p, top) for p in items)
+            if best is None or clear > best[0]:
+                best = (clear, eye, target, {"distance": d, "elevation": round(el, 4), "azimuth": round(az, 4)})
+            if clear >= cfg.min_clearance:
                 break
-        views.append(look_at(eye, target))
-        values.append({"distance": d, "elevation": round(el, 4), "azimuth": round(az, 4)})
+        if best is None:  # fall back to aiming at the centroid, always within range
+            d = b.uniform(max(0.3, cfg.view_distance[0]), min(1.3, cfg.view_distance[1]))
+            eye = centroid + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+            best = (0.0, eye, centroid, {"distance": d, "elevation": round(el, 4), "azimuth": round(az, 4)})
+        views.append(look_at(best[1], best[2]))
+        values.append(best[3])
     return views, values
 
 

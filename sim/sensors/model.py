@@ -1,14 +1,21 @@
 """Depth-sensor failure models: what an active-stereo or ToF camera returns for a
 rendered frame, glass, mirrors and specular metal included.
 
-Pipeline per frame (all vectorised numpy, float32):
+Pipeline per frame (vectorised numpy/OpenCV, float32):
 1. per pixel, which surface the return comes from: the first surface, the surface
-   behind glass (leakage), the virtual surface behind a mirror, or none (dropout),
-   decided by incidence-angle-dependent rates drawn from a smooth random field;
+   behind glass (leakage), the glass itself (Fresnel highlight, or an edge inside
+   the matcher's window), the virtual surface behind a mirror, or none (dropout),
+   decided by incidence-angle-, texture- and edge-dependent rates drawn from a
+   smooth random field;
 2. geometry-driven holes: stereo occlusion (pixels the right imager cannot see),
    lateral jitter and flying pixels at depth discontinuities;
-3. measurement noise (stereo: in disparity, then quantised; ToF: the Nguyen law,
+3. measurement noise (stereo: in disparity at the native matching resolution,
+   correlated over the matching window, then quantised; ToF: the Nguyen law,
    multipath bias, low-signal dropout), output quantisation and the range limits.
+
+Smooth quantities (incidence angle, texture, dropout rates) are computed on a
+half-resolution or node grid and upsampled: they vary on the scale of the blobs,
+and this keeps a 424x240 frame at a few milliseconds.
 """
 
 from __future__ import annotations
@@ -21,7 +28,8 @@ from scipy.special import ndtr, ndtri
 
 from sim.frame import Frame
 from sim.sensors.config import SensorConfig
-from sim.sensors.fields import depth_edges, fresnel_reflectance, incidence_cos, smooth_normal
+from sim.sensors.fields import (decimated_K, depth_edges, field_grid, fresnel_reflectance, incidence_cos,
+                                local_contrast, lowres_normal, upsample)
 from worlds.optics import CLASS_INDEX
 
 # Codes of `measure_with_kind`'s kind map (int8).
@@ -29,7 +37,10 @@ DROPOUT, SURFACE, LEAK, MIRROR_VIRTUAL, FLYING = 0, 1, 2, 3, 4
 KIND_NAMES: dict[int, str] = {DROPOUT: "dropout", SURFACE: "surface", LEAK: "leak",
                               MIRROR_VIRTUAL: "mirror_virtual", FLYING: "flying"}
 
-_TRANSPARENT, _MIRROR, _SPECULAR = CLASS_INDEX["transparent"], CLASS_INDEX["mirror"], CLASS_INDEX["specular"]
+_OPAQUE, _TRANSPARENT = CLASS_INDEX["opaque"], CLASS_INDEX["transparent"]
+_MIRROR, _SPECULAR = CLASS_INDEX["mirror"], CLASS_INDEX["specular"]
+_P_EPS = 1e-9  # probabilities are clipped to [eps, 1 - eps] before ndtri
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 def _below(g: np.ndarray, p: float) -> np.ndarray:
@@ -53,6 +64,7 @@ class DepthSensor:
             raise ValueError(f"DepthSensor needs a SensorConfig, got {type(cfg).__name__}")
         self.cfg = cfg
         self._measure = {"ideal": self._ideal, "stereo": self._physical, "tof": self._physical}[cfg.kind]
+        self._r0 = float(fresnel_reflectance(np.ones(1), cfg.glass_ior)[0])
 
     def measure(self, frame: Frame, rng: np.random.Generator) -> np.ndarray:
         """Sensor depth (H, W) float32 metres, planar z; 0.0 = no return."""
@@ -62,6 +74,10 @@ class DepthSensor:
         """Sensor depth as `measure` plus an (H, W) int8 map of where each return came
         from: 0 dropout, 1 surface, 2 leak (behind glass), 3 mirror virtual, 4 flying."""
         return self._measure(frame, rng)
+
+    def match_scale(self, width: int) -> float:
+        """Native matching pixels per rendered pixel (1 when matching_width is 0)."""
+        return self.cfg.matching_width / width if self.cfg.matching_width > 0 else 1.0
 
     # -- ideal ---------------------------------------------------------------
     def _ideal(self, frame: Frame, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -73,9 +89,13 @@ class DepthSensor:
     def _physical(self, frame: Frame, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.cfg
         shape = frame.depth.shape
-        cos = incidence_cos(frame.depth, frame.K)
-        g = smooth_normal(rng, shape, cfg.blob_px)
-        target, kind = self._choose_surfaces(frame, cos, g)
+        scale = self.match_scale(shape[1])
+        # incidence on the half-resolution grid; full resolution by bilinear upsampling
+        z_half = np.ascontiguousarray(frame.depth[::2, ::2])
+        cos_half = incidence_cos(z_half, decimated_K(frame.K, 2))
+        cos = upsample(cos_half, shape)
+        g, _ = lowres_normal(rng, shape, cfg.blob_px)
+        target, kind = self._choose_surfaces(frame, cos, cos_half, g, scale)
         if cfg.kind == "stereo" and cfg.occlusion_holes:
             kind[self._stereo_occluded(target, frame.K)] = DROPOUT  # geometry, before dropouts
         target[kind == DROPOUT] = np.nan
@@ -83,60 +103,128 @@ class DepthSensor:
         if cfg.flying_prob > 0:
             self._flying_pixels(target, kind, jumps, rng)
         if cfg.lateral_jitter_px > 0:
-            self._jitter_edges(target, kind, cos, jumps, rng)
-        depth = self._noisy(target, cos, rng, float(frame.K[0, 0]))
+            self._jitter_edges(target, kind, jumps, rng)
+        depth = self._noisy(target, z_half, cos_half, rng, float(frame.K[0, 0]) * scale, scale)
         if cfg.kind == "tof" and math.isfinite(cfg.signal_range):
             with np.errstate(divide="ignore", invalid="ignore"):
                 signal = cos * (np.float32(cfg.signal_range) / target) ** 2
             depth[rng.random(shape, dtype=np.float32) < np.exp(-signal * signal)] = np.nan
         if cfg.depth_unit > 0:
-            depth = np.round(depth / np.float32(cfg.depth_unit)) * np.float32(cfg.depth_unit)
+            unit = np.float32(cfg.depth_unit)
+            depth /= unit
+            np.round(depth, out=depth)
+            depth *= unit
         with np.errstate(invalid="ignore"):
             ok = (depth >= cfg.min_range) & (depth <= cfg.max_range)  # False on NaN
-        kind[~ok] = DROPOUT
-        depth[~ok] = 0.0
+        bad = ~ok
+        kind[bad] = DROPOUT
+        depth[bad] = 0.0
         return depth.astype(np.float32, copy=False), kind
 
-    def _choose_surfaces(self, frame: Frame, cos: np.ndarray, g: np.ndarray):
+    def _choose_surfaces(self, frame: Frame, cos: np.ndarray, cos_half: np.ndarray, g: np.ndarray,
+                         scale: float):
         """Per pixel the surface the return comes from and its kind (before holes)."""
         cfg = self.cfg
         target = frame.depth.astype(np.float32, copy=True)
         kind = np.isfinite(target).astype(np.int8)
         cls = frame.classes
-        kind[(cls != _TRANSPARENT) & (cls != _MIRROR) & (cls != _SPECULAR) & _below(g, cfg.opaque_dropout_prob)] = DROPOUT
+        drop = self._opaque_dropout(frame, cos_half, g, scale)
+        if drop is not None:
+            drop &= cls == _OPAQUE
+            kind[drop] = DROPOUT
 
-        glass = cls == _TRANSPARENT
-        if glass.any():
-            c = cos[glass]
+        tf, kf, gf = target.reshape(-1), kind.reshape(-1), g.reshape(-1)
+        # flat indices of the non-opaque classes: small sets, so gathers are cheap
+        special = np.flatnonzero(cls > _OPAQUE)
+        sc = cls.reshape(-1)[special]
+        gi, mi, si = special[sc == _TRANSPARENT], special[sc == _MIRROR], special[sc == _SPECULAR]
+        if gi.size:
+            c = cos.reshape(-1)[gi]
             theta = np.degrees(np.arccos(c))
-            r, r0 = fresnel_reflectance(c, cfg.glass_ior), float(fresnel_reflectance(np.ones(1), cfg.glass_ior)[0])
-            lobe = np.exp(-((theta / cfg.glass_specular_lobe_deg) ** 2))
-            p_surf = np.clip(cfg.glass_surface_prob * (r / r0) * lobe, 0.0, 1.0)
-            p_leak = np.minimum(cfg.glass_leak_prob * ((1 - r) / (1 - r0)) ** 2, 1.0 - p_surf)
+            r = fresnel_reflectance(c, cfg.glass_ior)
+            lobe = np.exp(-((theta / np.float32(cfg.glass_specular_lobe_deg)) ** 2))
+            p_surf = np.clip(cfg.glass_surface_prob * (r / self._r0) * lobe, 0.0, 1.0)
+            p_leak = cfg.glass_leak_prob * ((1 - r) / (1 - self._r0)) ** 2
             silhouette = theta > cfg.glass_grazing_deg
             p_surf[silhouette] = 0.0
             p_leak[silhouette] = 0.0
-            u = ndtr(g[glass])
-            behind = frame.depth_behind[glass]
+            if cfg.glass_edge_prob > 0:
+                radius = 0.5 * cfg.match_window_px / scale
+                band = self._glass_edge_band(frame.depth, cls == _TRANSPARENT, radius).reshape(-1)[gi]
+                p_surf[band] += (1.0 - p_surf[band]) * cfg.glass_edge_prob
+            p_leak = np.minimum(p_leak, 1.0 - p_surf)
+            u = ndtr(gf[gi])
+            behind = frame.depth_behind.reshape(-1)[gi]
             outcome = np.where(u < p_surf, SURFACE, np.where(u < p_surf + p_leak, LEAK, DROPOUT)).astype(np.int8)
             outcome[(outcome == LEAK) & ~np.isfinite(behind)] = DROPOUT
-            target[glass] = np.where(outcome == LEAK, behind, target[glass])
-            kind[glass] = outcome
+            leak = outcome == LEAK
+            tf[gi[leak]] = behind[leak]
+            kf[gi] = outcome
 
-        mirror = cls == _MIRROR
-        if mirror.any():
-            virtual = frame.depth_mirror[mirror]
-            hit = _below(g[mirror], cfg.mirror_virtual_prob) & np.isfinite(virtual)
-            target[mirror] = np.where(hit, virtual, target[mirror])
-            kind[mirror] = np.where(hit, MIRROR_VIRTUAL, DROPOUT)
+        if mi.size:
+            virtual = frame.depth_mirror.reshape(-1)[mi]
+            hit = _below(gf[mi], cfg.mirror_virtual_prob) & np.isfinite(virtual)
+            tf[mi[hit]] = virtual[hit]
+            kf[mi] = np.where(hit, MIRROR_VIRTUAL, DROPOUT)
 
-        spec = cls == _SPECULAR
-        if spec.any():
-            theta = np.degrees(np.arccos(cos[spec]))
+        if si.size:
+            theta = np.degrees(np.arccos(cos.reshape(-1)[si]))
             drop = ((theta < cfg.specular_lobe_deg) | (theta > cfg.specular_grazing_deg)
-                    | _below(g[spec], cfg.specular_dropout_prob))
-            kind[spec] = np.where(drop, DROPOUT, kind[spec])
+                    | _below(gf[si], cfg.specular_dropout_prob))
+            kf[si[drop]] = DROPOUT
         return target, kind
+
+    def _opaque_dropout(self, frame: Frame, cos_half: np.ndarray, g: np.ndarray, scale: float):
+        """Boolean (H, W) opaque-return dropout, or None when every rate is zero.
+
+        keep = (1 - base) (1 - textureless exp(-(c / c0)^2)) (1 - grazing ramp), evaluated
+        on the blob grid; a pixel drops where the smooth field falls below ndtri(1 - keep).
+        """
+        cfg = self.cfg
+        texture = cfg.opaque_textureless_prob > 0
+        grazing = cfg.opaque_grazing_deg < 90.0
+        if not (texture or grazing):
+            return _below(g, cfg.opaque_dropout_prob) if cfg.opaque_dropout_prob > 0 else None
+        shape = frame.depth.shape
+        grid = field_grid(shape, cfg.blob_px)
+        keep = np.full(grid, 1.0 - cfg.opaque_dropout_prob, np.float32)
+        if texture:
+            window = cfg.match_window_px / scale  # the matching window in rendered pixels
+            c = local_contrast(frame.rgb, grid, window) / np.float32(cfg.texture_contrast)
+            keep *= 1.0 - np.float32(cfg.opaque_textureless_prob) * np.exp(-c * c)
+        if grazing:
+            finite = (cos_half > 0).astype(np.float32)
+            size = (grid[1], grid[0])
+            num = cv2.resize(cos_half, size, interpolation=cv2.INTER_AREA)
+            den = cv2.resize(finite, size, interpolation=cv2.INTER_AREA)
+            theta = np.degrees(np.arccos(np.clip(num / np.maximum(den, 1e-6), 0.0, 1.0)))
+            keep *= 1.0 - np.clip((theta - cfg.opaque_grazing_deg) / (90.0 - cfg.opaque_grazing_deg), 0.0, 1.0)
+        threshold = ndtri(np.clip(1.0 - keep, _P_EPS, 1.0 - _P_EPS)).astype(np.float32)
+        return g < upsample(threshold, shape)
+
+    @staticmethod
+    def _glass_edge_band(depth: np.ndarray, glass: np.ndarray, radius: float) -> np.ndarray:
+        """Glass pixels within `radius` px of a glass edge: the silhouette against a
+        non-glass neighbour or a depth jump between glass pixels (rims, walls). (H, W) bool."""
+        rows, cols = np.flatnonzero(glass.any(axis=1)), np.flatnonzero(glass.any(axis=0))
+        r = max(0, int(round(radius)))
+        pad = r + 2
+        r0, r1 = max(0, rows[0] - pad), min(glass.shape[0], rows[-1] + 1 + pad)
+        c0, c1 = max(0, cols[0] - pad), min(glass.shape[1], cols[-1] + 1 + pad)
+        gm = glass[r0:r1, c0:c1].view(np.uint8)
+        edge = gm & ~cv2.erode(gm, _CROSS).view(bool)  # 4-neighbour boundary; image border is no edge
+        jh, jv = depth_edges(depth[r0:r1, c0:c1], 0.05)
+        edge = edge.view(bool)
+        edge[:, 1:] |= jh
+        edge[:, :-1] |= jh
+        edge[1:, :] |= jv
+        edge[:-1, :] |= jv
+        if r > 0:
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+            edge = cv2.dilate(edge.view(np.uint8), kernel).view(bool)
+        band = np.zeros(glass.shape, bool)
+        band[r0:r1, c0:c1] = edge & gm.view(bool)
+        return band
 
     @staticmethod
     def _touching(shape: tuple[int, int], jumps) -> np.ndarray:
@@ -149,79 +237,103 @@ class DepthSensor:
         touch[:-1, :] |= jv
         return touch
 
-    def _jitter_edges(self, target: np.ndarray, kind: np.ndarray, cos: np.ndarray, jumps, rng) -> None:
+    def _jitter_edges(self, target: np.ndarray, kind: np.ndarray, jumps, rng) -> None:
         """Move depth edges laterally: pixels at a discontinuity copy a neighbour
         displaced by round(N(0, lateral_jitter_px)) in x and y."""
-        rows, cols = np.nonzero(self._touching(target.shape, jumps))
-        if rows.size == 0:
+        flat = np.flatnonzero(self._touching(target.shape, jumps))
+        if flat.size == 0:
             return
-        off = np.rint(rng.standard_normal((2, rows.size), dtype=np.float32) * self.cfg.lateral_jitter_px)
         h, w = target.shape
-        r2 = np.clip(rows + off[0].astype(np.intp), 0, h - 1)
-        c2 = np.clip(cols + off[1].astype(np.intp), 0, w - 1)
-        target[rows, cols] = target[r2, c2]
-        kind[rows, cols] = kind[r2, c2]
-        cos[rows, cols] = cos[r2, c2]
+        rows, cols = np.divmod(flat, w)
+        off = np.rint(rng.standard_normal((2, flat.size), dtype=np.float32) * self.cfg.lateral_jitter_px)
+        src = np.clip(rows + off[0].astype(np.intp), 0, h - 1) * w + np.clip(cols + off[1].astype(np.intp), 0, w - 1)
+        tf, kf = target.reshape(-1), kind.reshape(-1)
+        tf[flat] = tf[src]
+        kf[flat] = kf[src]
 
     def _stereo_occluded(self, target: np.ndarray, K: np.ndarray) -> np.ndarray:
         """Pixels of the left (reference) imager the right imager, B to the right,
         cannot see: shadows left of foreground edges and the left image band."""
         fb = np.float32(K[0, 0] * self.cfg.baseline)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            disp = np.where(np.isfinite(target) & (target > 0), fb / target, np.float32(0.0))
-        xr = np.arange(target.shape[1], dtype=np.float32)[None, :] + np.float32(0.5) - disp
-        # suffix minimum of xr over the pixels strictly to the right (transposed:
-        # accumulating along axis 0 vectorises across the rows)
-        suffix = np.minimum.accumulate(np.ascontiguousarray(xr[:, ::-1].T), axis=0).T[:, ::-1]
+        disp = fb / target  # 0 where nothing is hit (+inf)
+        w = target.shape[1]
+        xr = disp
+        np.subtract(np.arange(w, dtype=np.float32)[None, :] + np.float32(0.5), disp, out=xr)
+        # A pixel x is hidden when some x' > x has xr[x'] < xr[x] + 0.5; that needs
+        # x' - x < disparity range + 0.5, so a one-sided running minimum of that
+        # length (an erosion, fast in OpenCV) replaces the full suffix minimum.
+        span = float(fb / np.min(target)) if np.isfinite(np.min(target)) else 0.0
+        length = int(min(w - 1, math.ceil(span + 0.5) + 1))
         right_min = np.full_like(xr, np.inf)
-        right_min[:, :-1] = suffix[:, 1:]
+        if length >= 1:
+            right_min[:, :-1] = cv2.erode(np.ascontiguousarray(xr[:, 1:]), np.ones((1, length), np.uint8),
+                                          anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                                          borderValue=float(np.finfo(np.float32).max))
         return (right_min < xr + np.float32(0.5)) | (xr < 0)
 
     def _flying_pixels(self, target: np.ndarray, kind: np.ndarray, jumps, rng) -> None:
         """At a discontinuity the far pixel reports, with flying_prob, a depth
         uniformly between the two surfaces (mixed pixel / edge fattening)."""
-        p = self.cfg.flying_prob
-        for jump, axis in zip(jumps, (1, 0)):
-            r, c = np.nonzero(jump)
-            if r.size == 0:
-                continue
-            r1, c1 = (r, c + 1) if axis == 1 else (r + 1, c)
-            a, b = target[r, c], target[r1, c1]
-            far_is_1 = b > a
-            fr, fc = np.where(far_is_1, r1, r), np.where(far_is_1, c1, c)
-            u = rng.random((2, r.size), dtype=np.float32)
-            hit = u[0] < p
-            near, far = np.minimum(a, b), np.maximum(a, b)
-            target[fr[hit], fc[hit]] = near[hit] + u[1][hit] * (far[hit] - near[hit])
-            kind[fr[hit], fc[hit]] = FLYING
+        p = np.float32(self.cfg.flying_prob)
+        w = target.shape[1]
+        tf, kf = target.reshape(-1), kind.reshape(-1)
+        jh, jv = jumps
+        fh = np.flatnonzero(jh)
+        first = np.concatenate([fh + fh // (w - 1), np.flatnonzero(jv)])  # flat index in (H, W)
+        if first.size == 0:
+            return
+        second = first + np.concatenate([np.ones(fh.size, np.intp), np.full(first.size - fh.size, w, np.intp)])
+        a, b = tf[first], tf[second]
+        far = np.where(b > a, second, first)
+        u = rng.random((2, first.size), dtype=np.float32)
+        hit = u[0] < p
+        near, farz = np.minimum(a, b), np.maximum(a, b)
+        tf[far[hit]] = near[hit] + u[1][hit] * (farz[hit] - near[hit])
+        kf[far[hit]] = FLYING
 
-    def _noisy(self, z: np.ndarray, cos: np.ndarray, rng, fx: float) -> np.ndarray:
-        """Axial noise on valid (finite) depths; NaN stays NaN. Float32 (H, W); fx in px."""
+    def _noisy(self, z: np.ndarray, z_half: np.ndarray, cos_half: np.ndarray, rng, f_match: float,
+               scale: float) -> np.ndarray:
+        """Axial noise on valid (finite) depths; NaN stays NaN. Float32 (H, W).
+
+        z_half, cos_half: first-surface depth and incidence on the half grid. f_match is the focal (px) at the matching resolution, `scale` native px per
+        rendered px. Stereo noise is drawn correlated over half the matching window.
+        """
         cfg = self.cfg
-        n = rng.standard_normal(z.shape, dtype=np.float32)
-        # The angle term only matters beyond ~45 deg; evaluate it on those pixels.
-        steep = np.flatnonzero(cos < np.float32(0.7071))
-        theta = np.minimum(np.arccos(cos.ravel()[steep]), np.float32(math.radians(89.0)))
+        shape = z.shape
         with np.errstate(invalid="ignore", divide="ignore"):
-            graze = np.float32(cfg.grazing_noise) / np.sqrt(z.ravel()[steep]) * (
-                theta / (np.float32(math.pi / 2) - theta)) ** 2
+            graze = None
+            if cfg.grazing_noise > 0:
+                # c / sqrt(z) theta^2 / (pi/2 - theta)^2 of the Nguyen law (m): smooth, so on
+                # the half grid with the first-surface depth
+                theta = np.minimum(np.arccos(cos_half), np.float32(math.radians(89.0)))
+                graze = (np.float32(cfg.grazing_noise) / np.sqrt(z_half)) * (theta / (np.float32(math.pi / 2) - theta)) ** 2
             if cfg.kind == "tof":
+                n = rng.standard_normal(shape, dtype=np.float32)  # per-pixel shot noise
                 sigma = z - np.float32(cfg.tof_noise_z0)
                 sigma *= sigma
                 sigma *= np.float32(cfg.tof_noise_b)
                 sigma += np.float32(cfg.tof_noise_a)
-                sigma.ravel()[steep] += graze
+                if graze is not None:
+                    sigma += upsample(np.nan_to_num(graze, nan=0.0, posinf=0.0), shape)
                 out = z + sigma * n
                 if cfg.multipath_gain > 0:
                     out += self._multipath(z)
                 return out
-            fb = np.float32(fx * cfg.baseline)
+            corr = 0.5 * cfg.match_window_px / scale  # rendered px
+            n = (lowres_normal(rng, shape, corr)[0] if corr >= 1.5
+                 else rng.standard_normal(shape, dtype=np.float32))
+            fb = np.float32(f_match * cfg.baseline)
+            s = np.float32(cfg.subpixel_std)
+            if graze is not None:
+                # depth std -> disparity std: times fb / z^2; combined with s in quadrature
+                gd = graze * fb / (z_half * z_half)
+                gd *= gd
+                gd += s * s
+                n *= upsample(np.sqrt(np.nan_to_num(gd, nan=s * s, posinf=s * s)), shape)
+            else:
+                n *= s
             disp = fb / z
-            noise = n * np.float32(cfg.subpixel_std)
-            d_s = disp.ravel()[steep]
-            noise.ravel()[steep] = n.ravel()[steep] * np.sqrt(
-                np.float32(cfg.subpixel_std) ** 2 + (graze * d_s * d_s / fb) ** 2)
-            disp += noise
+            disp += n
             if cfg.disparity_step > 0:
                 step = np.float32(cfg.disparity_step)
                 disp /= step
