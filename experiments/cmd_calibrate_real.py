@@ -1,4 +1,7 @@
-"""`optigeo calibrate-real`: simulated vs real D435 statistics on tabletop glassware."""
+"""`optigeo calibrate-real`: simulated vs real D435 statistics on tabletop glassware
+(every view of tabletop_glassware seeds seed..seed+scenes-1, 424x240, truth 0.3-1.3 m);
+with `--study`, the navigation acceptance table of the preset on the rendered study
+scenes instead."""
 
 from __future__ import annotations
 
@@ -7,19 +10,23 @@ import json
 
 import numpy as np
 
-HELP = "compare a simulated depth sensor on tabletop glassware with 4 real D435 frames"
+HELP = "compare a simulated depth sensor on tabletop glassware with 4 real D435 frames (--study: study scenes)"
 SOURCES = ("worlds", "synthetic")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="d435", help="sensor preset (default d435)")
-    parser.add_argument("--scenes", type=int, default=8, help="tabletop_glassware worlds to render (default 8)")
+    parser.add_argument("--scenes", type=int, default=10, help="tabletop_glassware worlds to render (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="first world seed; sensor noise is seeded from it")
     parser.add_argument("--source", choices=SOURCES, default="worlds",
                         help="worlds: render tabletop_glassware with MuJoCo (default); synthetic: the "
                              "analytic glass-cylinder proxy of sim.sensors.synthetic")
     parser.add_argument("--real-dir", default=None, help="ClearGrasp real D435 folder (default ../shared/data/...)")
     parser.add_argument("--json", default=None, help="also write the table rows to this JSON file")
+    parser.add_argument("--study", action="store_true",
+                        help="instead: the navigation acceptance table on glass_door, glass_partition and "
+                             "glass_obstacles (views[0] and a closer view), seeds seed..seed+study-seeds-1")
+    parser.add_argument("--study-seeds", type=int, default=10, help="seeds per study scene (default 10)")
 
 
 def world_frames(n_scenes: int, seed: int, size: tuple[int, int] = (424, 240)) -> list:
@@ -59,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scenes < 1:
         raise ValueError(f"--scenes={args.scenes}: expected at least 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed={args.seed}: expected >= 0")
+    if args.study:
+        return run_study(args)
     sensor = DepthSensor(sensor_config(args.preset))
     real = real_stats(args.real_dir or REAL_DIR)
     frames = (world_frames if args.source == "worlds" else synthetic_frames)(args.scenes, args.seed)
@@ -74,3 +85,23 @@ def run(args: argparse.Namespace) -> int:
                                       "scenes": args.scenes, "seed": args.seed, "rows": rows})
     # exit 1 when a sensor statistic misses the real range, so scripts can gate on it
     return 0 if all(r["in_range"] for r in rows if r["sensor_stat"]) else 1
+
+
+def run_study(args: argparse.Namespace) -> int:
+    """Print the study acceptance table; exit 1 when a row fails."""
+    from experiments.calibration import format_study, study_rows
+    from worlds import STUDY_WORLDS
+
+    if args.study_seeds < 1:
+        raise ValueError(f"--study-seeds={args.study_seeds}: expected at least 1")
+    seeds = range(args.seed, args.seed + args.study_seeds)
+    rows = study_rows(STUDY_WORLDS, seeds, args.preset)
+    print(f"preset {args.preset} on the rendered study scenes, seeds {seeds.start}-{seeds.stop - 1}, 424x240; "
+          "views: start = views[0] (robot camera), closer = the same camera moved until the glass is 1.2 m ahead")
+    print(format_study(rows))
+    if args.json:
+        from experiments.io import atomic_write_json
+
+        atomic_write_json(args.json, {"preset": args.preset, "seeds": list(seeds),
+                                      "rows": rows})
+    return 0 if all(r["passes"] for r in rows) else 1

@@ -77,8 +77,7 @@ def _solve_1d(x: Tensor, y: Tensor, w: Tensor, trunc: float | None, eps: float =
     """
     sgn = torch.where(x < 0, -1.0, 1.0).to(x.dtype)
     x, y = x * sgn, y * sgn
-    wx = w * x
-    w = torch.where(x > 0, w, 0)  # zero-x terms cannot move the optimum; drop them as candidates' weight
+    w = torch.where(x > 0, w, 0)  # zero-x terms cannot move the optimum; drop them
     wx = w * x
     A = torch.where(x > 0, y / x.clamp_min(eps), torch.inf)
     R, K = x.shape

@@ -302,6 +302,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             bar.update(1)
             if rank == 0:
                 log.write(json.dumps({"step": step, "loss": value}) + "\n")
+                log.flush()
                 if step % cfg.log_every == 0 or step == cfg.steps:
                     bar.set_postfix(loss=f"{value:.4f}")
                     writer.add_scalar("loss/total", value, step)

@@ -7,7 +7,7 @@ import torch
 from optigeo import alignment as A
 from optigeo import torch_alignment as TA
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # 2 threads thrash on this shared 2-core machine
 
 
 def _depth_pair(seed: int, n: int = 4000, a: float = 1.7, b: float = 0.35, noise: float = 0.0):

@@ -65,6 +65,8 @@ class SensorConfig:
             local grey-level std c of the RGB frame inside the matching window.
         texture_contrast: grey-level std (0-1) at which that extra chance has
             fallen to 1/e.
+        projector_range: depth (m) beyond which the projected pattern no longer
+            textures a surface; the textureless chance scales as min(1, (z / it)^2).
         opaque_grazing_deg: opaque surfaces beyond this incidence lose their
             return progressively (all of it at 90 deg): stretched pattern, weak
             signal. 90 disables.
@@ -80,6 +82,11 @@ class SensorConfig:
             a glass edge (silhouette, rim, a depth jump inside the glass) returns
             the glass surface: the window holds the edge's texture, which wins
             the match over the background seen through the glass.
+        glass_edge_contrast: texture weight kappa of a glass edge, relative to the
+            background seen through the glass, in the matcher's window. A leak
+            return at distance d from an edge gets the disparity blend
+            (1 - b) disp_glass + b disp_behind, b = 1 / (1 + kappa max(0, 1 - d / (W/2))),
+            W the window in rendered px. 0 = pure leakage.
         glass_grazing_deg: above this incidence the glass silhouette returns
             nothing (the pattern is refracted away).
         mirror_virtual_prob: chance a mirror pixel returns the virtual depth
@@ -114,6 +121,7 @@ class SensorConfig:
     opaque_dropout_prob: float = 0.02
     opaque_textureless_prob: float = 0.0
     texture_contrast: float = 0.03
+    projector_range: float = 3.0
     opaque_grazing_deg: float = 90.0
     blob_px: float = 12.0
     glass_ior: float = 1.5
@@ -121,6 +129,7 @@ class SensorConfig:
     glass_specular_lobe_deg: float = 10.0
     glass_leak_prob: float = 0.6
     glass_edge_prob: float = 0.0
+    glass_edge_contrast: float = 0.0
     glass_grazing_deg: float = 75.0
     mirror_virtual_prob: float = 0.9
     specular_lobe_deg: float = 8.0
@@ -182,6 +191,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "opaque_dropout_prob": (0.0, 1.0, False),
     "opaque_textureless_prob": (0.0, 1.0, False),
     "texture_contrast": (0.0, 1.0, True),
+    "projector_range": (0.0, 100.0, True),
     "opaque_grazing_deg": (0.0, 90.0, True),
     "blob_px": (1.0, 1000.0, False),
     "glass_ior": (1.0, 4.0, True),
@@ -189,6 +199,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "glass_specular_lobe_deg": (0.0, 90.0, True),
     "glass_leak_prob": (0.0, 1.0, False),
     "glass_edge_prob": (0.0, 1.0, False),
+    "glass_edge_contrast": (0.0, 100.0, False),
     "glass_grazing_deg": (0.0, 90.0, True),
     "mirror_virtual_prob": (0.0, 1.0, False),
     "specular_lobe_deg": (0.0, 90.0, False),

@@ -24,20 +24,25 @@ def _ray_grid(height: int, width: int, fx: float, fy: float, cx: float, cy: floa
 def _one_sided_gradient(z: np.ndarray, axis: int) -> np.ndarray:
     """Derivative along `axis` taking the smaller of the forward/backward differences,
     so a pixel next to a depth jump gets the slope of its own surface."""
-    zt = z if axis == 1 else z.T
-    d = zt[:, 1:] - zt[:, :-1]
-    fwd = np.empty_like(zt)
-    back = np.empty_like(zt)
-    fwd[:, :-1] = d
-    fwd[:, -1] = d[:, -1]
-    back[:, 1:] = d
-    back[:, 0] = d[:, 0]
+    d = np.diff(z, axis=axis)
+    fwd = np.empty_like(z)
+    back = np.empty_like(z)
+    if axis == 1:
+        fwd[:, :-1] = d
+        fwd[:, -1] = d[:, -1]
+        back[:, 1:] = d
+        back[:, 0] = d[:, 0]
+    else:
+        fwd[:-1] = d
+        fwd[-1] = d[-1]
+        back[1:] = d
+        back[0] = d[0]
     # arithmetic select (back + m (fwd - back)): no branchy np.where on noisy masks
-    take_fwd = (np.abs(fwd) < np.abs(back)).astype(np.float32)
+    take_fwd = np.abs(fwd) < np.abs(back)
     fwd -= back
     fwd *= take_fwd
     fwd += back
-    return fwd if axis == 1 else fwd.T
+    return fwd
 
 
 def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -99,7 +104,8 @@ def local_contrast(rgb: np.ndarray, grid: tuple[int, int], window_px: float) -> 
     `window_px` window, averaged over the cells of a (gh, gw) grid. Float32 (gh, gw)."""
     h, w = rgb.shape[:2]
     f = 2 if min(h, w) >= 64 else 1  # half resolution: texture statistics, not detail
-    grey = cv2.cvtColor(rgb[::f, ::f], cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1.0 / 255.0)
+    small = cv2.resize(rgb, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else rgb
+    grey = cv2.cvtColor(np.ascontiguousarray(small), cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1.0 / 255.0)
     k = max(3, int(round(window_px / f)) | 1)
     mean = cv2.blur(grey, (k, k))
     var = cv2.blur(grey * grey, (k, k)) - mean * mean
@@ -135,13 +141,36 @@ def upsample(lo: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(lo, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
+def normal_f32(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Standard normals, float32, by the Box-Muller transform of float32 uniforms
+    (exact N(0, 1); about twice as fast here as numpy's float32 ziggurat)."""
+    n = int(np.prod(shape))
+    u = rng.random((2, (n + 1) // 2), dtype=np.float32)
+    r = np.log1p(-u[0])  # 1 - u in (0, 1]: finite
+    r *= np.float32(-2.0)
+    np.sqrt(r, out=r)
+    a = u[1]
+    a *= np.float32(2.0 * np.pi)
+    out = np.empty(2 * r.size, np.float32)
+    np.multiply(r, np.cos(a), out=out[:r.size])
+    np.multiply(r, np.sin(a), out=out[r.size:])
+    return out[:n].reshape(shape)
+
+
+def normal_cdf(x: np.ndarray) -> np.ndarray:
+    """Phi(x) by the tanh approximation (|error| < 2e-4), float32; 8x faster than
+    scipy's ndtr. Used only to turn a smooth N(0, 1) field into uniform variates."""
+    x = np.asarray(x, np.float32)
+    return np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.7978845608) * (x + np.float32(0.044715) * x * x * x)))
+
+
 def lowres_normal(rng: np.random.Generator, shape: tuple[int, int], corr_px: float) -> tuple[np.ndarray, np.ndarray]:
     """A smooth N(0, 1) field and its node grid: ((H, W) float32, (gh, gw) float32).
 
     A grid of unit normals (one node per `corr_px` pixels) is upsampled bilinearly and
     renormalised to unit variance, so `g < ndtri(p)` marks a fraction p of pixels, in blobs.
     """
-    lo = rng.standard_normal(field_grid(shape, corr_px), dtype=np.float32)
+    lo = normal_f32(rng, field_grid(shape, corr_px))
     g = upsample(lo, shape)
     g *= _inv_bilinear_std(shape[0], shape[1], lo.shape[0], lo.shape[1])
     return g, lo

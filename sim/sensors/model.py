@@ -24,12 +24,12 @@ import math
 
 import cv2
 import numpy as np
-from scipy.special import ndtr, ndtri
+from scipy.special import ndtri
 
 from sim.frame import Frame
 from sim.sensors.config import SensorConfig
 from sim.sensors.fields import (decimated_K, depth_edges, field_grid, fresnel_reflectance, incidence_cos,
-                                local_contrast, lowres_normal, upsample)
+                                local_contrast, lowres_normal, normal_cdf, normal_f32, upsample)
 from worlds.optics import CLASS_INDEX
 
 # Codes of `measure_with_kind`'s kind map (int8).
@@ -95,7 +95,7 @@ class DepthSensor:
         cos_half = incidence_cos(z_half, decimated_K(frame.K, 2))
         cos = upsample(cos_half, shape)
         g, _ = lowres_normal(rng, shape, cfg.blob_px)
-        target, kind = self._choose_surfaces(frame, cos, cos_half, g, scale)
+        target, kind = self._choose_surfaces(frame, cos, z_half, cos_half, g, scale)
         if cfg.kind == "stereo" and cfg.occlusion_holes:
             kind[self._stereo_occluded(target, frame.K)] = DROPOUT  # geometry, before dropouts
         target[kind == DROPOUT] = np.nan
@@ -121,14 +121,15 @@ class DepthSensor:
         depth[bad] = 0.0
         return depth.astype(np.float32, copy=False), kind
 
-    def _choose_surfaces(self, frame: Frame, cos: np.ndarray, cos_half: np.ndarray, g: np.ndarray,
+    def _choose_surfaces(self, frame: Frame, cos: np.ndarray, z_half: np.ndarray, cos_half: np.ndarray,
+                         g: np.ndarray,
                          scale: float):
         """Per pixel the surface the return comes from and its kind (before holes)."""
         cfg = self.cfg
         target = frame.depth.astype(np.float32, copy=True)
         kind = np.isfinite(target).astype(np.int8)
         cls = frame.classes
-        drop = self._opaque_dropout(frame, cos_half, g, scale)
+        drop = self._opaque_dropout(frame, z_half, cos_half, g, scale)
         if drop is not None:
             drop &= cls == _OPAQUE
             kind[drop] = DROPOUT
@@ -148,17 +149,28 @@ class DepthSensor:
             silhouette = theta > cfg.glass_grazing_deg
             p_surf[silhouette] = 0.0
             p_leak[silhouette] = 0.0
+            half_window = 0.5 * cfg.match_window_px / scale  # rendered px
+            edge_dist = None
+            if cfg.glass_edge_prob > 0 or cfg.glass_edge_contrast > 0:
+                edge_dist = self._glass_edge_distance(frame.depth, cls == _TRANSPARENT).reshape(-1)[gi]
             if cfg.glass_edge_prob > 0:
-                radius = 0.5 * cfg.match_window_px / scale
-                band = self._glass_edge_band(frame.depth, cls == _TRANSPARENT, radius).reshape(-1)[gi]
+                band = edge_dist <= half_window
                 p_surf[band] += (1.0 - p_surf[band]) * cfg.glass_edge_prob
             p_leak = np.minimum(p_leak, 1.0 - p_surf)
-            u = ndtr(gf[gi])
+            u = normal_cdf(gf[gi])
             behind = frame.depth_behind.reshape(-1)[gi]
             outcome = np.where(u < p_surf, SURFACE, np.where(u < p_surf + p_leak, LEAK, DROPOUT)).astype(np.int8)
             outcome[(outcome == LEAK) & ~np.isfinite(behind)] = DROPOUT
             leak = outcome == LEAK
-            tf[gi[leak]] = behind[leak]
+            if cfg.glass_edge_contrast > 0:
+                # window blend: an edge inside the correlation window pulls the matched
+                # disparity towards the glass, weight kappa (1 - dist / half window) vs 1
+                e = np.float32(cfg.glass_edge_contrast) * np.maximum(0.0, 1.0 - edge_dist[leak] / half_window)
+                b = 1.0 / (1.0 + e)
+                zg = tf[gi[leak]]
+                tf[gi[leak]] = (1.0 / ((1.0 - b) / zg + b / behind[leak])).astype(np.float32)
+            else:
+                tf[gi[leak]] = behind[leak]
             kf[gi] = outcome
 
         if mi.size:
@@ -174,11 +186,14 @@ class DepthSensor:
             kf[si[drop]] = DROPOUT
         return target, kind
 
-    def _opaque_dropout(self, frame: Frame, cos_half: np.ndarray, g: np.ndarray, scale: float):
+    def _opaque_dropout(self, frame: Frame, z_half: np.ndarray, cos_half: np.ndarray, g: np.ndarray,
+                        scale: float):
         """Boolean (H, W) opaque-return dropout, or None when every rate is zero.
 
-        keep = (1 - base) (1 - textureless exp(-(c / c0)^2)) (1 - grazing ramp), evaluated
-        on the blob grid; a pixel drops where the smooth field falls below ndtri(1 - keep).
+        keep = (1 - base) (1 - textureless exp(-(c / c0)^2) min(1, (z / projector_range)^2))
+        (1 - grazing ramp), evaluated on the blob grid (c: passive RGB contrast in the
+        matching window; the projected pattern's contrast falls as 1 / z^2); a pixel
+        drops where the smooth field falls below ndtri(1 - keep).
         """
         cfg = self.cfg
         texture = cfg.opaque_textureless_prob > 0
@@ -187,44 +202,46 @@ class DepthSensor:
             return _below(g, cfg.opaque_dropout_prob) if cfg.opaque_dropout_prob > 0 else None
         shape = frame.depth.shape
         grid = field_grid(shape, cfg.blob_px)
+        size = (grid[1], grid[0])
+        finite = np.isfinite(z_half)
+        den = np.maximum(cv2.resize(finite.astype(np.float32), size, interpolation=cv2.INTER_AREA), 1e-6)
+
+        def node_mean(x: np.ndarray) -> np.ndarray:  # mean over the finite pixels of each cell
+            return cv2.resize(np.where(finite, x, np.float32(0.0)), size, interpolation=cv2.INTER_AREA) / den
+
         keep = np.full(grid, 1.0 - cfg.opaque_dropout_prob, np.float32)
         if texture:
             window = cfg.match_window_px / scale  # the matching window in rendered pixels
             c = local_contrast(frame.rgb, grid, window) / np.float32(cfg.texture_contrast)
-            keep *= 1.0 - np.float32(cfg.opaque_textureless_prob) * np.exp(-c * c)
+            z = node_mean(z_half) / np.float32(cfg.projector_range)
+            keep *= 1.0 - np.float32(cfg.opaque_textureless_prob) * np.exp(-c * c) * np.minimum(z * z, 1.0)
         if grazing:
-            finite = (cos_half > 0).astype(np.float32)
-            size = (grid[1], grid[0])
-            num = cv2.resize(cos_half, size, interpolation=cv2.INTER_AREA)
-            den = cv2.resize(finite, size, interpolation=cv2.INTER_AREA)
-            theta = np.degrees(np.arccos(np.clip(num / np.maximum(den, 1e-6), 0.0, 1.0)))
+            theta = np.degrees(np.arccos(np.clip(node_mean(cos_half), 0.0, 1.0)))
             keep *= 1.0 - np.clip((theta - cfg.opaque_grazing_deg) / (90.0 - cfg.opaque_grazing_deg), 0.0, 1.0)
         threshold = ndtri(np.clip(1.0 - keep, _P_EPS, 1.0 - _P_EPS)).astype(np.float32)
         return g < upsample(threshold, shape)
 
     @staticmethod
-    def _glass_edge_band(depth: np.ndarray, glass: np.ndarray, radius: float) -> np.ndarray:
-        """Glass pixels within `radius` px of a glass edge: the silhouette against a
-        non-glass neighbour or a depth jump between glass pixels (rims, walls). (H, W) bool."""
+    def _glass_edge_distance(depth: np.ndarray, glass: np.ndarray) -> np.ndarray:
+        """Distance (px, float32 (H, W)) of each glass pixel to the nearest glass edge:
+        the silhouette against a non-glass neighbour or a depth jump between glass
+        pixels (rims, the far wall seen through an opening). Large off glass."""
         rows, cols = np.flatnonzero(glass.any(axis=1)), np.flatnonzero(glass.any(axis=0))
-        r = max(0, int(round(radius)))
-        pad = r + 2
+        pad = 2
         r0, r1 = max(0, rows[0] - pad), min(glass.shape[0], rows[-1] + 1 + pad)
         c0, c1 = max(0, cols[0] - pad), min(glass.shape[1], cols[-1] + 1 + pad)
         gm = glass[r0:r1, c0:c1].view(np.uint8)
-        edge = gm & ~cv2.erode(gm, _CROSS).view(bool)  # 4-neighbour boundary; image border is no edge
+        edge = (gm & ~cv2.erode(gm, _CROSS)).view(bool)  # 4-neighbour boundary; image border is no edge
         jh, jv = depth_edges(depth[r0:r1, c0:c1], 0.05)
-        edge = edge.view(bool)
         edge[:, 1:] |= jh
         edge[:, :-1] |= jh
         edge[1:, :] |= jv
         edge[:-1, :] |= jv
-        if r > 0:
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-            edge = cv2.dilate(edge.view(np.uint8), kernel).view(bool)
-        band = np.zeros(glass.shape, bool)
-        band[r0:r1, c0:c1] = edge & gm.view(bool)
-        return band
+        edge &= gm.view(bool)
+        dist = np.full(glass.shape, np.float32(1e6), np.float32)
+        if edge.any():
+            dist[r0:r1, c0:c1] = cv2.distanceTransform((~edge).view(np.uint8), cv2.DIST_L2, 3)
+        return dist
 
     @staticmethod
     def _touching(shape: tuple[int, int], jumps) -> np.ndarray:
@@ -308,7 +325,7 @@ class DepthSensor:
                 theta = np.minimum(np.arccos(cos_half), np.float32(math.radians(89.0)))
                 graze = (np.float32(cfg.grazing_noise) / np.sqrt(z_half)) * (theta / (np.float32(math.pi / 2) - theta)) ** 2
             if cfg.kind == "tof":
-                n = rng.standard_normal(shape, dtype=np.float32)  # per-pixel shot noise
+                n = normal_f32(rng, shape)  # per-pixel shot noise
                 sigma = z - np.float32(cfg.tof_noise_z0)
                 sigma *= sigma
                 sigma *= np.float32(cfg.tof_noise_b)
@@ -320,8 +337,8 @@ class DepthSensor:
                     out += self._multipath(z)
                 return out
             corr = 0.5 * cfg.match_window_px / scale  # rendered px
-            n = (lowres_normal(rng, shape, corr)[0] if corr >= 1.5
-                 else rng.standard_normal(shape, dtype=np.float32))
+            n = (lowres_normal(rng, shape, corr)[0] if corr >= 1.0
+                 else normal_f32(rng, shape))
             fb = np.float32(f_match * cfg.baseline)
             s = np.float32(cfg.subpixel_std)
             if graze is not None:

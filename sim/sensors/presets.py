@@ -18,8 +18,11 @@ from sim.sensors.config import SensorConfig
 PRESETS: dict[str, SensorConfig] = {
     "d435": SensorConfig(
         preset="d435", kind="stereo", min_range=0.28, max_range=10.0, baseline=0.050,
-        subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.04,
+        subpixel_std=0.08, disparity_step=1.0 / 32.0, matching_width=1280.0, match_window_px=9.0,
+        opaque_dropout_prob=0.01, opaque_textureless_prob=0.3, texture_contrast=0.02, projector_range=6.0,
+        opaque_grazing_deg=80.0,
         glass_surface_prob=0.2, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
+        glass_edge_prob=0.3, glass_edge_contrast=4.0,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "d455": SensorConfig(
