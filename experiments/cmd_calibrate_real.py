@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     frames = (world_frames if args.source == "worlds" else synthetic_frames)(args.scenes, args.seed)
     depths = [sensor.measure(f, np.random.default_rng([args.seed, i, 0x5E45])) for i, f in enumerate(frames)]
     rows = compare(real, sim_stats(frames, depths))
-    print(f"preset {args.preset}, {len(frames)} {args.source} frames from {args.scenes} scenes "
+    print(f"preset {args.preset}, {len(frames)} frames ({args.source}) from {args.scenes} scenes "
           f"(seed {args.seed}); real: {len(real)} ClearGrasp D435 frames; truth 0.3-1.3 m")
     print(format_table(rows))
     if args.json:

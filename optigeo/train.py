@@ -127,13 +127,14 @@ class TrainConfig:
 
 @dataclass
 class TrainResult:
-    """What a run did: losses[i] is the total loss at step steps_run[i] (1-based)."""
+    """What a run did: losses[i] is the total loss at step steps_run[i] (1-based), terms[i] its parts."""
 
     out: Path
     start_step: int
     final_step: int
     steps_run: list[int]
     losses: list[float]
+    terms: list[dict[str, float]]
     checkpoint: Path
     seconds: float
     sec_per_step: float
@@ -276,7 +277,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
     from tqdm import tqdm
     bar = tqdm(total=cfg.steps, initial=start, disable=rank != 0 or not cfg.progress, desc=f"train {cfg.model}")
-    steps_run, losses = [], []
+    steps_run, losses, term_log = [], [], []
     t0 = time.perf_counter()
     log = open(out / "losses.jsonl", "a") if rank == 0 else None
     step = start
@@ -297,17 +298,19 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             sched.step()
             step += 1
             value = float(loss.detach())
+            terms = {k: float(v) for k, v in terms.items()}
             steps_run.append(step)
             losses.append(value)
+            term_log.append(terms)
             bar.update(1)
             if rank == 0:
-                log.write(json.dumps({"step": step, "loss": value}) + "\n")
+                log.write(json.dumps({"step": step, "loss": value, "terms": terms}) + "\n")
                 log.flush()
                 if step % cfg.log_every == 0 or step == cfg.steps:
                     bar.set_postfix(loss=f"{value:.4f}")
                     writer.add_scalar("loss/total", value, step)
                     for k, v in terms.items():
-                        writer.add_scalar(f"loss/{k}", float(v), step)
+                        writer.add_scalar(f"loss/{k}", v, step)
                     writer.add_scalar("optim/grad_norm", float(gnorm), step)
                     for g in opt.param_groups:
                         writer.add_scalar(f"lr/{g['name']}", g["lr"], step)
@@ -323,7 +326,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             import torch.distributed as dist
             dist.destroy_process_group()
     seconds = time.perf_counter() - t0
-    return TrainResult(out, start, step, steps_run, losses, last, seconds, seconds / max(1, len(steps_run)))
+    return TrainResult(out, start, step, steps_run, losses, term_log, last, seconds, seconds / max(1, len(steps_run)))
 
 
 def _save(path: Path, model, opt, sched, step: int, cfg: TrainConfig, world: int, rank: int) -> None:

@@ -14,6 +14,7 @@ from optigeo import checkpoint  # noqa: E402
 from optigeo.models import MODEL_CONFIGS, build_model, count_parameters, tokens_to_size  # noqa: E402
 
 CPU_MODELS = ["optigeo-r18", "optigeo-r34", "optigeo-ti8"]
+SMALL = dict(dim_proj=32, head_widths=(16, 16, 16))  # a narrow head keeps these tests fast
 
 
 def _meta_count(name: str) -> dict[str, int]:
@@ -88,7 +89,7 @@ def test_tokens_to_size(tokens, aspect, patch):
 
 def test_onnx_export_matches_torch(tmp_path):
     ort = pytest.importorskip("onnxruntime")
-    model = build_model("optigeo-ti8").eval()
+    model = build_model("optigeo-ti8", **SMALL).eval()
     x = torch.rand(1, 3, 32, 48)
     path = tmp_path / "m.onnx"
     torch.onnx.export(model, (x,), str(path), opset_version=17, dynamo=False,
@@ -102,19 +103,19 @@ def test_onnx_export_matches_torch(tmp_path):
 
 def test_checkpoint_round_trip_and_mismatch(tmp_path):
     torch.manual_seed(1)
-    model = build_model("optigeo-r18")
+    model = build_model("optigeo-ti8", **SMALL)
     opt = torch.optim.AdamW(model.parameters())
     path = checkpoint.save(tmp_path / "a.pt", model, opt, step=7, extra={"note": "x"})
     assert not list(tmp_path.glob(".*tmp"))  # no temp file left behind
-    loaded = checkpoint.load_model(path, expect="optigeo-r18")
-    x = torch.rand(1, 3, 64, 64)
+    loaded = checkpoint.load_model(path, expect="optigeo-ti8")
+    x = torch.rand(1, 3, 32, 32)
     with torch.no_grad():
         assert torch.equal(loaded(x)[0], model.eval()(x)[0])
     assert checkpoint.load(path)["step"] == 7
-    with pytest.raises(ValueError, match=r"a\.pt.*'optigeo-r18'.*'optigeo-ti8'"):
-        checkpoint.load_model(path, expect="optigeo-ti8")
+    with pytest.raises(ValueError, match=r"a\.pt.*'optigeo-ti8'.*'optigeo-r18'"):
+        checkpoint.load_model(path, expect="optigeo-r18")
     with pytest.raises(ValueError, match="differs"):
-        checkpoint.load_into(path, build_model("optigeo-r18", dim_proj=128))
+        checkpoint.load_into(path, build_model("optigeo-ti8", dim_proj=16, head_widths=(16, 16, 16)))
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="junk.pt"):
         checkpoint.load_model(tmp_path / "junk.pt")
@@ -126,14 +127,14 @@ def test_checkpoint_round_trip_and_mismatch(tmp_path):
 
 
 def test_encoder_weights_from_local_file(tmp_path):
-    src = build_model("optigeo-ti8")
+    src = build_model("optigeo-ti8", **SMALL)
     torch.save(src.encoder.state_dict(), tmp_path / "enc.pth")
-    dst = build_model("optigeo-ti8", weights=str(tmp_path / "enc.pth"))
+    dst = build_model("optigeo-ti8", weights=str(tmp_path / "enc.pth"), **SMALL)
     for (k, a), b in zip(src.encoder.state_dict().items(), dst.encoder.state_dict().values()):
         assert torch.equal(a, b), k
     torch.save({"foo": torch.zeros(1)}, tmp_path / "bad.pth")
     with pytest.raises(ValueError, match="missing"):
-        build_model("optigeo-ti8", weights=str(tmp_path / "bad.pth"))
+        build_model("optigeo-ti8", weights=str(tmp_path / "bad.pth"), **SMALL)
 
 
 def test_all_presets_build_on_meta():

@@ -19,8 +19,8 @@ def _scene(seed: int = 0):
     """True depth: a tilted wall with a nearer glass pane; the sensor sees through the pane."""
     rng = np.random.default_rng(seed)
     v, u = np.mgrid[0:H, 0:W]
-    wall = 3.0 + 0.01 * u + 0.005 * v
-    pane = (u > 20) & (u < 44) & (v > 10) & (v < 36)
+    wall = 2.5 + 0.03 * u + 0.01 * v
+    pane = (u > 24) & (u < 41) & (v > 14) & (v < 27)  # 6 % of the image
     true = np.where(pane, 1.5, wall).astype(np.float32)
     sensor = true + rng.normal(0, 0.005, true.shape).astype(np.float32)
     sensor[pane] = wall[pane] + 0.3  # background leakage through the glass
@@ -48,7 +48,7 @@ def test_rehabilitate_recovers_true_depth_under_leak():
     assert np.abs(sensor[pane] - true[pane]).min() > 1.0
     plain = rehabilitate(AffineTeacher(true)(None), sensor, tau=0.0)
     assert np.abs(plain.depth[pane] - true[pane]).mean() > 5 * np.abs(res.depth[pane] - true[pane]).mean()
-    assert 0.85 <= res.fit.kept_fraction <= 0.91 and res.fit.n_valid == (sensor > 0).sum()
+    assert 0.89 <= res.fit.kept_fraction <= 0.91 and res.fit.n_valid == (sensor > 0).sum()
 
 
 def test_rehabilitate_marks_no_surface_and_rejects_bad_input():

@@ -1,4 +1,6 @@
-"""Depth-sensor models on hand-built frames with known geometry."""
+"""Depth-sensor models on hand-built frames with known geometry, and on rendered
+worlds: the navigation acceptance on the study scenes and the D435 calibration
+against real ClearGrasp frames on the tabletop generator."""
 
 from __future__ import annotations
 
@@ -10,8 +12,11 @@ import pytest
 
 from sim.sensors import (DROPOUT, LEAK, MIRROR_VIRTUAL, PRESETS, SURFACE, DepthSensor, SensorConfig,
                          sensor_config)
-from sim.sensors.fields import fresnel_reflectance, incidence_cos, smooth_normal
-from sim.sensors.synthetic import plane_frame, region_frame, tabletop_glass_frame
+from sim.camera import intrinsics
+from sim.sensors.fields import (depth_edges, fresnel_reflectance, glass_edge_distance, incidence_cos, normal_cdf,
+                                normal_f32, smooth_normal)
+from sim.sensors.synthetic import make_frame, plane_frame, region_frame, tabletop_glass_frame
+from worlds.optics import CLASS_INDEX
 
 PHYSICAL = [p for p, c in PRESETS.items() if c.kind != "ideal"]
 
@@ -88,7 +93,8 @@ def test_stereo_noise_follows_z_squared(preset, z):
     depth, kind = DepthSensor(cfg).measure_with_kind(frame, np.random.default_rng(0))
     inner = depth[:, frame.width // 4:]  # away from the left band the right imager cannot see
     vals = inner[inner > 0]
-    expected = z ** 2 * cfg.subpixel_std / (frame.K[0, 0] * cfg.baseline)
+    f_match = frame.K[0, 0] * DepthSensor(cfg).match_scale(frame.width)  # noise at the native matching focal
+    expected = z ** 2 * cfg.subpixel_std / (f_match * cfg.baseline)
     assert vals.size > 0.9 * inner.size
     assert abs(vals.std() / expected - 1) < 0.05
     assert abs(np.median(vals) - z) < 0.2 * expected
@@ -118,7 +124,8 @@ def test_range_limits_zero_out(preset):
 @pytest.mark.parametrize("preset", PHYSICAL)
 def test_leakage_through_glass_pane_returns_behind(preset):
     frame = region_frame(3.0, 1.0, "transparent")
-    depth, kind = _measure(preset, frame, glass_leak_prob=1.0, glass_surface_prob=0.0, flying_prob=0.0)
+    depth, kind = _measure(preset, frame, glass_leak_prob=1.0, glass_surface_prob=0.0, flying_prob=0.0,
+                           glass_edge_prob=0.0, glass_edge_contrast=0.0)
     pane = frame.mask("transparent")
     leak = pane & (kind == LEAK)
     assert leak.sum() > 0.95 * pane.sum()
@@ -192,26 +199,157 @@ def test_smooth_field_is_unit_normal():
     assert abs(g.mean()) < 0.05 and abs(g.std() - 1) < 0.05
 
 
-def _rendered_glass_door_frame():
+def test_matching_width_sets_the_noise_focal():
+    frame = plane_frame(2.0, 640, 480)
+    stds = []
+    for width in (640.0, 1280.0):
+        cfg = sensor_config("d435", matching_width=width, disparity_step=0.0, depth_unit=0.0,
+                            opaque_dropout_prob=0.0, opaque_textureless_prob=0.0, opaque_grazing_deg=90.0)
+        depth = DepthSensor(cfg).measure(frame, np.random.default_rng(0))[:, 200:]
+        stds.append(depth[depth > 0].std())
+    assert abs(stds[0] / stds[1] - 2.0) < 0.1  # twice the focal, half the depth noise
+
+
+def test_stereo_noise_is_correlated_over_the_window():
+    cfg = sensor_config("d435", disparity_step=0.0, depth_unit=0.0, opaque_dropout_prob=0.0,
+                        opaque_textureless_prob=0.0, matching_width=424.0, match_window_px=9.0)
+    depth = DepthSensor(cfg).measure(plane_frame(2.0), np.random.default_rng(0))[40:200, 150:400]
+    e = depth - depth.mean()
+    corr = lambda k: np.mean(e[:, k:] * e[:, :-k]) / np.mean(e * e)  # noqa: E731
+    assert corr(1) > 0.5 and abs(corr(12)) < 0.1  # window 9 px: neighbours agree, far pixels do not
+
+
+def _glass_only(**overrides):
+    base = dict(glass_surface_prob=0.0, flying_prob=0.0, lateral_jitter_px=0.0, occlusion_holes=False,
+                opaque_dropout_prob=0.0, opaque_textureless_prob=0.0, matching_width=424.0, match_window_px=9.0,
+                subpixel_std=0.0, disparity_step=0.0)
+    return {**base, **overrides}
+
+
+def test_window_blend_pulls_leaks_near_glass_edges_to_the_glass():
+    frame = region_frame(3.0, 1.0, "transparent")
+    pane = frame.mask("transparent")
+    inner = pane.copy()
+    for axis in (0, 1):
+        for k in (-8, 8):
+            inner &= np.roll(pane, k, axis)
+    rim = pane & ~np.roll(pane, 1, 1)  # the pane's left column
+    depth, kind = _measure("d435", frame, **_glass_only(glass_leak_prob=1.0, glass_edge_prob=0.0,
+                                                         glass_edge_contrast=6.0))
+    assert (kind[pane] == LEAK).mean() > 0.95
+    assert np.allclose(depth[inner], 3.0, rtol=0.02)  # beyond half a window: pure leakage
+    assert (depth[rim] < 1.5).all()  # at the edge the window sees the edge: b = 1/7 of the way back
+    plain, _ = _measure("d435", frame, **_glass_only(glass_leak_prob=1.0, glass_edge_prob=0.0, glass_edge_contrast=0.0))
+    assert np.allclose(plain[pane], 3.0, rtol=0.02)
+
+
+def test_glass_edges_return_the_glass_surface():
+    frame = region_frame(3.0, 1.0, "transparent")
+    pane = frame.mask("transparent")
+    _, kind = _measure("d435", frame, **_glass_only(glass_leak_prob=0.0, glass_edge_prob=1.0))
+    surface = pane & (kind == SURFACE)
+    edge_dist = glass_edge_distance(frame.depth, pane)
+    assert surface.any() and (edge_dist[surface] <= 4.5 + 1e-6).all()  # half of a 9 px window
+    assert (kind[pane & (edge_dist > 4.5)] == DROPOUT).all()
+
+
+def _tilted_plane(angle_deg: float, width: int = 424, height: int = 240) -> "Frame":
+    """A plane through (0, 0, 2 m) whose normal leans angle_deg away from the optical axis (about x)."""
+    K = intrinsics(width, height, 58.0)
+    a = np.radians(angle_deg)
+    n = np.array([0.0, -np.sin(a), np.cos(a)])
+    v = (np.arange(height) + 0.5 - K[1, 2]) / K[1, 1]
+    u = (np.arange(width) + 0.5 - K[0, 2]) / K[0, 0]
+    dot = n[0] * u[None, :] + n[1] * v[:, None] + n[2]
+    with np.errstate(divide="ignore"):
+        depth = np.where(dot > 1e-3, 2.0 * n[2] / dot, np.inf)
+    return make_frame(depth, np.where(np.isfinite(depth), CLASS_INDEX["opaque"], -1), K)
+
+
+def test_opaque_dropout_grows_at_grazing_incidence():
+    cfg = sensor_config("d435", opaque_dropout_prob=0.0, opaque_textureless_prob=0.0, opaque_grazing_deg=70.0,
+                        occlusion_holes=False, flying_prob=0.0, lateral_jitter_px=0.0)
+    frame = _tilted_plane(86.0)
+    kind = DepthSensor(cfg).measure_with_kind(frame, np.random.default_rng(0))[1]
+    theta = np.degrees(np.arccos(incidence_cos(frame.depth, frame.K)))
+    in_range = (frame.depth > 0.4) & (frame.depth < 8.0)
+    drop = kind == DROPOUT
+    frontal = DepthSensor(cfg).measure_with_kind(plane_frame(2.0), np.random.default_rng(0))[1]
+    assert np.mean(frontal == DROPOUT) < 0.01
+    for lo, hi in ((75, 80), (80, 85)):  # follows the ramp from 70 deg (0) to 90 deg (1)
+        band = in_range & (theta >= lo) & (theta < hi)
+        assert band.sum() > 2000
+        assert abs(drop[band].mean() - np.clip((theta[band] - 70) / 20, 0, 1).mean()) < 0.12
+
+
+def test_opaque_dropout_follows_texture_and_range():
+    cfg = sensor_config("d435", opaque_dropout_prob=0.0, opaque_textureless_prob=0.5, projector_range=3.0,
+                        opaque_grazing_deg=90.0, occlusion_holes=False)
+    def drop_share(z, textured):
+        frame = plane_frame(z)
+        if textured:
+            frame.rgb[:] = np.random.default_rng(0).integers(0, 256, frame.rgb.shape, dtype=np.uint8)
+        kind = DepthSensor(cfg).measure_with_kind(frame, np.random.default_rng(1))[1]
+        return np.mean(kind == DROPOUT)
+    flat_far = drop_share(4.0, False)
+    assert 0.3 < flat_far < 0.7  # no passive texture, projector pattern washed out: the full chance
+    assert drop_share(4.0, True) < 0.02  # passive texture: the matcher locks
+    assert drop_share(0.6, False) < 0.1  # close: the projected pattern textures it
+
+
+def test_fast_helpers_match_references():
+    from scipy.special import ndtr
+
+    x = np.linspace(-6, 6, 10001).astype(np.float32)
+    assert np.abs(normal_cdf(x) - ndtr(x.astype(np.float64))).max() < 2e-4
+    n = normal_f32(np.random.default_rng(0), (400, 500))
+    assert n.dtype == np.float32 and abs(n.mean()) < 0.01 and abs(n.std() - 1) < 0.01
+    assert abs(np.mean(np.abs(n) > 1.96) - 0.05) < 0.003
+    z = np.random.default_rng(1).uniform(0.5, 3.0, (60, 80)).astype(np.float32)
+    z[5, 5], z[7, 9] = np.nan, np.inf
+    with np.errstate(invalid="ignore"):
+        ref_h = np.abs(z[:, 1:] - z[:, :-1]) > 0.05 * np.minimum(z[:, 1:], z[:, :-1])
+        ref_v = np.abs(z[1:] - z[:-1]) > 0.05 * np.minimum(z[1:], z[:-1])
+    jh, jv = depth_edges(z, 0.05)
+    assert (jh != ref_h).sum() <= 2 and (jv != ref_v).sum() <= 2  # float rounding at the threshold only
+
+
+def test_stereo_occlusion_matches_full_suffix_minimum():
+    """The running-minimum shortcut equals the exact definition (a minimum over every pixel to the right)."""
+    rng = np.random.default_rng(4)
+    frame = tabletop_glass_frame(rng)
+    target = frame.depth.astype(np.float32)
+    sensor = DepthSensor(sensor_config("d435"))
+    fast = sensor._stereo_occluded(target.copy(), frame.K)
+    disp = np.where(np.isfinite(target), frame.K[0, 0] * 0.05 / target, 0.0)
+    xr = np.arange(target.shape[1])[None, :] + 0.5 - disp
+    right_min = np.full_like(xr, np.inf)
+    right_min[:, :-1] = np.minimum.accumulate(xr[:, ::-1], axis=1)[:, ::-1][:, 1:]
+    exact = (right_min < xr + 0.5) | (xr < 0)
+    assert np.mean(fast != exact) < 1e-4
+
+
+# -- rendered worlds ---------------------------------------------------------------
+
+
+def _render(world_name: str, seed: int, view: int = 0):
     mujoco = pytest.importorskip("mujoco")
-    try:
-        from sim.render import MujocoRenderer
-        from sim.camera import CameraSpec
-        from worlds.study_scenes import glass_door_scene
-    except ImportError as exc:  # other helpers' modules not written yet
-        pytest.skip(f"renderer or glass_door world missing: {exc}")
-    world = glass_door_scene(0)
+    from sim.camera import CameraSpec
+    from sim.render import MujocoRenderer
+    from worlds import build_world
+
+    world = build_world(world_name, seed)
     data = mujoco.MjData(world.model)
     mujoco.mj_forward(world.model, data)
-    renderer = MujocoRenderer(world.model, CameraSpec(424, 240))
+    renderer = MujocoRenderer(world.model, CameraSpec(424, 240, 58.0))
     try:
-        return renderer.render(data, world.views[0])
+        return renderer.render(data, world.views[view])
     finally:
         renderer.close()
 
 
 def test_d435_on_rendered_glass_door():
-    frame = _rendered_glass_door_frame()
+    frame = _render("glass_door", 0)
     depth, kind = _measure("d435", frame, seed=0)
     tr, z = frame.mask("transparent"), frame.depth
     assert tr.sum() > 1000
@@ -222,3 +360,46 @@ def test_d435_on_rendered_glass_door():
     ok = depth[op] > 0
     assert ok.mean() >= 0.9
     assert np.median(np.abs(depth[op][ok] - z[op][ok]) / z[op][ok]) <= 0.02
+    # same seed, same frame: bit-identical
+    again, kind2 = _measure("d435", frame, seed=0)
+    assert again.tobytes() == depth.tobytes() and kind2.tobytes() == kind.tobytes()
+
+
+def _study_rows(seeds):
+    from experiments.calibration import study_rows
+    from worlds import STUDY_WORLDS
+
+    return study_rows(STUDY_WORLDS, seeds, "d435")
+
+
+def test_study_scene_acceptance_few_seeds():
+    """d435 on the rendered study scenes (views[0] and a closer view), seeds 0-1."""
+    from experiments.calibration import format_study
+
+    rows = _study_rows(range(2))
+    assert {r["scene"] for r in rows} == {"glass_door", "glass_partition", "glass_obstacles"}
+    assert all(r["ideal_exact"] for r in rows)
+    assert all(r["passes"] for r in rows), format_study(rows)
+
+
+@pytest.mark.slow
+def test_study_scene_acceptance_seeds_0_to_9():
+    from experiments.calibration import format_study
+
+    rows = _study_rows(range(10))
+    assert len(rows) == 6 and all(r["frames"] == 10 for r in rows)
+    assert all(r["passes"] for r in rows), format_study(rows)
+
+
+def test_tabletop_calibration_in_real_range():
+    """Simulated d435 on every view of 3 tabletop_glassware worlds vs the 4 real ClearGrasp frames."""
+    from experiments.calibration import REAL_DIR, compare, format_table, real_stats, sim_stats
+    from experiments.cmd_calibrate_real import world_frames
+
+    if not REAL_DIR.is_dir():
+        pytest.skip(f"real ClearGrasp frames not found at {REAL_DIR}")
+    frames = world_frames(3, 0)
+    sensor = DepthSensor(sensor_config("d435"))
+    depths = [sensor.measure(f, np.random.default_rng([0, i, 0x5E45])) for i, f in enumerate(frames)]
+    rows = compare(real_stats(), sim_stats(frames, depths))
+    assert all(r["in_range"] for r in rows if r["sensor_stat"]), format_table(rows)

@@ -6,10 +6,13 @@ randomness except `smooth_normal` / `lowres_normal`.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import cv2
 import numpy as np
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 @lru_cache(maxsize=16)
@@ -89,14 +92,40 @@ def fresnel_reflectance(cos_i: np.ndarray, ior: float) -> np.ndarray:
 def depth_edges(z: np.ndarray, jump_rel: float) -> tuple[np.ndarray, np.ndarray]:
     """Discontinuities between horizontal / vertical neighbours.
 
-    Returns boolean (H, W-1) and (H-1, W): |z[a] - z[b]| > jump_rel * min(z[a], z[b]).
-    Non-finite or zero depths never count as a jump partner.
+    Returns boolean (H, W-1) and (H-1, W): |z[a] - z[b]| > jump_rel * min(z[a], z[b]),
+    evaluated as |log z[a] - log z[b]| > log(1 + jump_rel) (the same test, one log
+    instead of a min and a product per axis). NaN depths never count as a jump partner.
     """
-    rel = np.float32(jump_rel)
-    with np.errstate(invalid="ignore"):
-        jh = np.abs(z[:, 1:] - z[:, :-1]) > rel * np.minimum(z[:, 1:], z[:, :-1])
-        jv = np.abs(z[1:, :] - z[:-1, :]) > rel * np.minimum(z[1:, :], z[:-1, :])
-    return jh, jv
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lz = np.log(z)
+        thr = np.float32(math.log1p(jump_rel))
+        jh = lz[:, 1:] - lz[:, :-1]
+        np.abs(jh, out=jh)
+        jv = lz[1:, :] - lz[:-1, :]
+        np.abs(jv, out=jv)
+        return jh > thr, jv > thr
+
+
+def glass_edge_distance(depth: np.ndarray, glass: np.ndarray) -> np.ndarray:
+    """Distance (px, float32 (H, W)) of each glass pixel to the nearest glass edge:
+    the silhouette against a non-glass neighbour or a depth jump between glass
+    pixels (rims, the far wall seen through an opening). Large off glass."""
+    rows, cols = np.flatnonzero(glass.any(axis=1)), np.flatnonzero(glass.any(axis=0))
+    pad = 2
+    r0, r1 = max(0, rows[0] - pad), min(glass.shape[0], rows[-1] + 1 + pad)
+    c0, c1 = max(0, cols[0] - pad), min(glass.shape[1], cols[-1] + 1 + pad)
+    gm = glass[r0:r1, c0:c1].view(np.uint8)
+    edge = (gm & ~cv2.erode(gm, _CROSS)).view(bool)  # 4-neighbour boundary; image border is no edge
+    jh, jv = depth_edges(depth[r0:r1, c0:c1], 0.05)
+    edge[:, 1:] |= jh
+    edge[:, :-1] |= jh
+    edge[1:, :] |= jv
+    edge[:-1, :] |= jv
+    edge &= gm.view(bool)
+    dist = np.full(glass.shape, np.float32(1e6), np.float32)
+    if edge.any():
+        dist[r0:r1, c0:c1] = cv2.distanceTransform((~edge).view(np.uint8), cv2.DIST_L2, 3)
+    return dist
 
 
 def local_contrast(rgb: np.ndarray, grid: tuple[int, int], window_px: float) -> np.ndarray:
@@ -161,7 +190,8 @@ def normal_cdf(x: np.ndarray) -> np.ndarray:
     """Phi(x) by the tanh approximation (|error| < 2e-4), float32; 8x faster than
     scipy's ndtr. Used only to turn a smooth N(0, 1) field into uniform variates."""
     x = np.asarray(x, np.float32)
-    return np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.7978845608) * (x + np.float32(0.044715) * x * x * x)))
+    t = np.tanh(np.float32(0.7978845608) * (x + np.float32(0.044715) * x * x * x))
+    return np.float32(0.5) * (np.float32(1.0) + t)
 
 
 def lowres_normal(rng: np.random.Generator, shape: tuple[int, int], corr_px: float) -> tuple[np.ndarray, np.ndarray]:

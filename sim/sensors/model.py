@@ -28,8 +28,8 @@ from scipy.special import ndtri
 
 from sim.frame import Frame
 from sim.sensors.config import SensorConfig
-from sim.sensors.fields import (decimated_K, depth_edges, field_grid, fresnel_reflectance, incidence_cos,
-                                local_contrast, lowres_normal, normal_cdf, normal_f32, upsample)
+from sim.sensors.fields import (decimated_K, depth_edges, field_grid, fresnel_reflectance, glass_edge_distance,
+                                incidence_cos, local_contrast, lowres_normal, normal_cdf, normal_f32, upsample)
 from worlds.optics import CLASS_INDEX
 
 # Codes of `measure_with_kind`'s kind map (int8).
@@ -40,7 +40,7 @@ KIND_NAMES: dict[int, str] = {DROPOUT: "dropout", SURFACE: "surface", LEAK: "lea
 _OPAQUE, _TRANSPARENT = CLASS_INDEX["opaque"], CLASS_INDEX["transparent"]
 _MIRROR, _SPECULAR = CLASS_INDEX["mirror"], CLASS_INDEX["specular"]
 _P_EPS = 1e-9  # probabilities are clipped to [eps, 1 - eps] before ndtri
-_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+_LUT_SIZE = 4097  # cos bins of the glass rate tables (steps of 2.4e-4)
 
 
 def _below(g: np.ndarray, p: float) -> np.ndarray:
@@ -64,7 +64,23 @@ class DepthSensor:
             raise ValueError(f"DepthSensor needs a SensorConfig, got {type(cfg).__name__}")
         self.cfg = cfg
         self._measure = {"ideal": self._ideal, "stereo": self._physical, "tof": self._physical}[cfg.kind]
-        self._r0 = float(fresnel_reflectance(np.ones(1), cfg.glass_ior)[0])
+        self._glass_lut = self._glass_rates(np.linspace(0.0, 1.0, _LUT_SIZE))
+
+    def _glass_rates(self, cos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Chances of a glass-surface and of a leak return at incidence cosines `cos`
+        (before edges): Fresnel R(theta) / R(0) in a specular lobe, and the two-interface
+        transmission (T(theta) / T(0))^2; none beyond the grazing silhouette. float32."""
+        cfg = self.cfg
+        r0 = float(fresnel_reflectance(np.ones(1), cfg.glass_ior)[0])
+        theta = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+        r = fresnel_reflectance(cos, cfg.glass_ior)
+        lobe = np.exp(-((theta / cfg.glass_specular_lobe_deg) ** 2))
+        p_surf = np.clip(cfg.glass_surface_prob * (r / r0) * lobe, 0.0, 1.0)
+        p_leak = cfg.glass_leak_prob * ((1 - r) / (1 - r0)) ** 2
+        silhouette = theta > cfg.glass_grazing_deg
+        p_surf[silhouette] = 0.0
+        p_leak[silhouette] = 0.0
+        return p_surf.astype(np.float32), p_leak.astype(np.float32)
 
     def measure(self, frame: Frame, rng: np.random.Generator) -> np.ndarray:
         """Sensor depth (H, W) float32 metres, planar z; 0.0 = no return."""
@@ -122,8 +138,7 @@ class DepthSensor:
         return depth.astype(np.float32, copy=False), kind
 
     def _choose_surfaces(self, frame: Frame, cos: np.ndarray, z_half: np.ndarray, cos_half: np.ndarray,
-                         g: np.ndarray,
-                         scale: float):
+                         g: np.ndarray, scale: float):
         """Per pixel the surface the return comes from and its kind (before holes)."""
         cfg = self.cfg
         target = frame.depth.astype(np.float32, copy=True)
@@ -140,19 +155,13 @@ class DepthSensor:
         sc = cls.reshape(-1)[special]
         gi, mi, si = special[sc == _TRANSPARENT], special[sc == _MIRROR], special[sc == _SPECULAR]
         if gi.size:
-            c = cos.reshape(-1)[gi]
-            theta = np.degrees(np.arccos(c))
-            r = fresnel_reflectance(c, cfg.glass_ior)
-            lobe = np.exp(-((theta / np.float32(cfg.glass_specular_lobe_deg)) ** 2))
-            p_surf = np.clip(cfg.glass_surface_prob * (r / self._r0) * lobe, 0.0, 1.0)
-            p_leak = cfg.glass_leak_prob * ((1 - r) / (1 - self._r0)) ** 2
-            silhouette = theta > cfg.glass_grazing_deg
-            p_surf[silhouette] = 0.0
-            p_leak[silhouette] = 0.0
+            # the angle-only rates come from tables over cos (fixed per config)
+            bins = (cos.reshape(-1)[gi] * np.float32(_LUT_SIZE - 1) + np.float32(0.5)).astype(np.intp)
+            p_surf, p_leak = self._glass_lut[0][bins], self._glass_lut[1][bins]
             half_window = 0.5 * cfg.match_window_px / scale  # rendered px
             edge_dist = None
             if cfg.glass_edge_prob > 0 or cfg.glass_edge_contrast > 0:
-                edge_dist = self._glass_edge_distance(frame.depth, cls == _TRANSPARENT).reshape(-1)[gi]
+                edge_dist = glass_edge_distance(frame.depth, cls == _TRANSPARENT).reshape(-1)[gi]
             if cfg.glass_edge_prob > 0:
                 band = edge_dist <= half_window
                 p_surf[band] += (1.0 - p_surf[band]) * cfg.glass_edge_prob
@@ -222,28 +231,6 @@ class DepthSensor:
         return g < upsample(threshold, shape)
 
     @staticmethod
-    def _glass_edge_distance(depth: np.ndarray, glass: np.ndarray) -> np.ndarray:
-        """Distance (px, float32 (H, W)) of each glass pixel to the nearest glass edge:
-        the silhouette against a non-glass neighbour or a depth jump between glass
-        pixels (rims, the far wall seen through an opening). Large off glass."""
-        rows, cols = np.flatnonzero(glass.any(axis=1)), np.flatnonzero(glass.any(axis=0))
-        pad = 2
-        r0, r1 = max(0, rows[0] - pad), min(glass.shape[0], rows[-1] + 1 + pad)
-        c0, c1 = max(0, cols[0] - pad), min(glass.shape[1], cols[-1] + 1 + pad)
-        gm = glass[r0:r1, c0:c1].view(np.uint8)
-        edge = (gm & ~cv2.erode(gm, _CROSS)).view(bool)  # 4-neighbour boundary; image border is no edge
-        jh, jv = depth_edges(depth[r0:r1, c0:c1], 0.05)
-        edge[:, 1:] |= jh
-        edge[:, :-1] |= jh
-        edge[1:, :] |= jv
-        edge[:-1, :] |= jv
-        edge &= gm.view(bool)
-        dist = np.full(glass.shape, np.float32(1e6), np.float32)
-        if edge.any():
-            dist[r0:r1, c0:c1] = cv2.distanceTransform((~edge).view(np.uint8), cv2.DIST_L2, 3)
-        return dist
-
-    @staticmethod
     def _touching(shape: tuple[int, int], jumps) -> np.ndarray:
         """Boolean map of pixels on either side of a horizontal or vertical jump."""
         jh, jv = jumps
@@ -262,7 +249,7 @@ class DepthSensor:
             return
         h, w = target.shape
         rows, cols = np.divmod(flat, w)
-        off = np.rint(rng.standard_normal((2, flat.size), dtype=np.float32) * self.cfg.lateral_jitter_px)
+        off = np.rint(normal_f32(rng, (2, flat.size)) * np.float32(self.cfg.lateral_jitter_px))
         src = np.clip(rows + off[0].astype(np.intp), 0, h - 1) * w + np.clip(cols + off[1].astype(np.intp), 0, w - 1)
         tf, kf = target.reshape(-1), kind.reshape(-1)
         tf[flat] = tf[src]
@@ -312,8 +299,9 @@ class DepthSensor:
                scale: float) -> np.ndarray:
         """Axial noise on valid (finite) depths; NaN stays NaN. Float32 (H, W).
 
-        z_half, cos_half: first-surface depth and incidence on the half grid. f_match is the focal (px) at the matching resolution, `scale` native px per
-        rendered px. Stereo noise is drawn correlated over half the matching window.
+        z_half, cos_half: first-surface depth and incidence on the half grid; f_match:
+        the focal (px) at the matching resolution; scale: native px per rendered px.
+        Stereo noise is drawn correlated over half the matching window.
         """
         cfg = self.cfg
         shape = z.shape
@@ -323,7 +311,8 @@ class DepthSensor:
                 # c / sqrt(z) theta^2 / (pi/2 - theta)^2 of the Nguyen law (m): smooth, so on
                 # the half grid with the first-surface depth
                 theta = np.minimum(np.arccos(cos_half), np.float32(math.radians(89.0)))
-                graze = (np.float32(cfg.grazing_noise) / np.sqrt(z_half)) * (theta / (np.float32(math.pi / 2) - theta)) ** 2
+                ratio = theta / (np.float32(math.pi / 2) - theta)
+                graze = (np.float32(cfg.grazing_noise) / np.sqrt(z_half)) * ratio * ratio
             if cfg.kind == "tof":
                 n = normal_f32(rng, shape)  # per-pixel shot noise
                 sigma = z - np.float32(cfg.tof_noise_z0)

@@ -3,9 +3,22 @@
 Values follow the manufacturers' data sheets and the literature (see NOTES.md):
 D435 baseline 50 mm, min-Z 0.28 m; D455 baseline 95 mm, min-Z ~0.52 m;
 subpixel accuracy ~0.08 px; Azure-Kinect-like ToF with the Nguyen et al. (2012)
-noise law, multipath at concave corners and low-signal dropout at range. The
-`d435` glass/opaque rates are calibrated against four real ClearGrasp D435 frames
-(`optigeo calibrate-real`).
+noise law, multipath at concave corners and low-signal dropout at range.
+
+The `d435` glass/opaque rates are calibrated against four real ClearGrasp D435
+frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
+- matching_width 1280: the ClearGrasp frames were captured in the 1280x720 mode;
+  stereo noise and quantisation live at that focal (f_match ~ 3x the 424 focal).
+- match_window_px 9: the ASIC's correlation window (7-11 px at 1280x720). It sets
+  the noise correlation and how far a glass edge reaches into the glass (1.5 px
+  of a 424x240 frame).
+- glass_edge_prob 0.3, glass_edge_contrast 6: a glass edge (silhouette, rim)
+  inside the window wins the match over the background seen through the glass
+  (T^2 ~ 0.92 but refracted and blurred), giving the real 11-47% of returns
+  within 1 cm and median errors of 11-49 mm that pure leakage cannot.
+- opaque dropout: 1% unconditional; up to 30% more on surfaces with no passive
+  texture once the projected pattern fades (min(1, (z / 6 m)^2)); a ramp from
+  80 deg incidence to grazing. Occlusion holes come from the geometry.
 """
 
 from __future__ import annotations
@@ -22,12 +35,12 @@ PRESETS: dict[str, SensorConfig] = {
         opaque_dropout_prob=0.01, opaque_textureless_prob=0.3, texture_contrast=0.02, projector_range=6.0,
         opaque_grazing_deg=80.0,
         glass_surface_prob=0.2, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
-        glass_edge_prob=0.3, glass_edge_contrast=4.0,
+        glass_edge_prob=0.3, glass_edge_contrast=6.0,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "d455": SensorConfig(
         preset="d455", kind="stereo", min_range=0.52, max_range=20.0, baseline=0.095,
-        subpixel_std=0.08, disparity_step=1.0 / 32.0, opaque_dropout_prob=0.03,
+        subpixel_std=0.08, disparity_step=1.0 / 32.0, matching_width=1280.0, opaque_dropout_prob=0.03,
         glass_surface_prob=0.2, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
