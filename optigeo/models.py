@@ -164,6 +164,9 @@ class PointMapModel(nn.Module):
     def load_encoder_weights(self, path: str) -> None:
         """Load encoder weights (timm key names) from a local .safetensors/.pth file."""
         state = {k.removeprefix("encoder."): v for k, v in _load_state(path).items()}
+        if self.config.kind == "vit" and not set(self.encoder.state_dict()) <= set(state):
+            from timm.models.eva import checkpoint_filter_fn  # Meta's DINOv3 key names -> timm
+            state = checkpoint_filter_fn(state, self.encoder)
         result = self.encoder.load_state_dict(state, strict=False)
         missing = [k for k in result.missing_keys]
         if missing:

@@ -28,6 +28,16 @@ from sim.frame import Frame  # noqa: E402
 from worlds.optics import CLASS_INDEX, GROUP_ROBOT, geom_classes  # noqa: E402
 
 
+def _preload_triton() -> None:
+    # triton (installed with torch) bundles its own LLVM. Loaded after Mesa's llvmpipe
+    # has loaded the system LLVM it segfaults; loaded first, both coexist. So when
+    # it is installed, load it before the first GL context.
+    import importlib.util
+
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
 def _gl_context_class():
     # mujoco picks its GL backend when first imported; if that happened before
     # MUJOCO_GL was set (e.g. a user script imported mujoco first) it chose GLFW,
@@ -83,6 +93,7 @@ class MujocoRenderer:
         # 0.15 m cylinder under 0.2 mm, so raster depth matches ray casting to 1 mm.
         q = model.vis.quality
         q.numslices, q.numstacks = max(q.numslices, 64), max(q.numstacks, 32)
+        _preload_triton()
         self._gl = _gl_context_class()(w, h)
         self._gl.make_current()
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
