@@ -235,6 +235,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         import torch.distributed as dist
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
     torch.set_num_threads(cfg.threads)
+    torch.set_flush_denormal(True)  # denormal Adam moments can slow CPU steps by >10x
     device = _device(cfg, local_rank)
     out = Path(cfg.out)
     last = out / "last.pt"
@@ -260,6 +261,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         set_rng_state(ckpt["extra"]["rng"][rank] if rank < len(ckpt["extra"]["rng"]) else ckpt["extra"]["rng"][0])
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
+        _truncate_log(out / "losses.jsonl", start)  # drop steps logged after the checkpoint
         (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
     net = model
     if world > 1:
@@ -327,6 +329,14 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             dist.destroy_process_group()
     seconds = time.perf_counter() - t0
     return TrainResult(out, start, step, steps_run, losses, term_log, last, seconds, seconds / max(1, len(steps_run)))
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    if path.is_file():
+        keep = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= step]
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text("".join(line + "\n" for line in keep))
+        os.replace(tmp, path)
 
 
 def _save(path: Path, model, opt, sched, step: int, cfg: TrainConfig, world: int, rank: int) -> None:

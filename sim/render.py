@@ -93,6 +93,10 @@ class MujocoRenderer:
         # 0.15 m cylinder under 0.2 mm, so raster depth matches ray casting to 1 mm.
         q = model.vis.quality
         q.numslices, q.numstacks = max(q.numslices, 64), max(q.numstacks, 32)
+        # No multisampling: a segmentation pixel must be one geom's ID (MSAA blends ID
+        # colours at edges into other IDs) and depth the pixel-centre sample. It also
+        # halves the cost of every pass on software GL.
+        q.offsamples = 0
         _preload_triton()
         self._gl = _gl_context_class()(w, h)
         self._gl.make_current()
@@ -111,6 +115,7 @@ class MujocoRenderer:
         self._rgb = np.empty((h, w, 3), np.uint8)
         self._seg = np.empty((h, w, 3), np.uint8)
         self._zbuf = np.empty((h, w), np.float32)
+        self._zbuf_colour = np.empty((h, w), np.float32)
 
     def close(self) -> None:
         if self._gl is not None:
@@ -145,9 +150,7 @@ class MujocoRenderer:
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         mujoco.mjr_render(self._rect, self._scene, self._con)
-        mujoco.mjr_readPixels(self._rgb, self._zbuf, self._rect, self._con)
-        rgb = np.flipud(self._rgb).copy()
-        depth_behind = self._linear_depth(self._zbuf)
+        mujoco.mjr_readPixels(self._rgb, self._zbuf_colour, self._rect, self._con)
 
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
@@ -158,17 +161,23 @@ class MujocoRenderer:
         finally:
             flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
             flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
-        depth = self._linear_depth(self._zbuf)
-        geom = self._geom_ids()
-        classes = np.where(geom >= 0, self._classes[np.maximum(geom, 0)], -1).astype(np.int8)
 
-        # The colour pass writes no depth for glass; elsewhere both passes agree
-        # except where reflections were drawn into a mirror, so use the exact depth.
-        depth_behind = np.where(classes == _TRANSPARENT, np.maximum(depth_behind, depth), depth)
+        # GL rows run bottom-up; every output is flipped once, here.
+        rgb = np.ascontiguousarray(self._rgb[::-1])
+        depth = self._linear_depth(self._zbuf[::-1])
+        geom, classes = self._decode_segmentation(self._seg[::-1])
+        # The colour pass writes no depth for glass, so its depth buffer holds the first
+        # surface behind it. Elsewhere the exact depth is used (the colour pass may have
+        # drawn a reflection into a mirror's depth).
+        depth_behind = depth.copy()
+        glass = classes == _TRANSPARENT
+        if glass.any():
+            behind = self._linear_depth(self._zbuf_colour[::-1][glass])
+            depth_behind[glass] = np.maximum(behind, depth[glass])
         T = self.camera_pose(data)
         depth_mirror = self._mirror_depth(data, T, depth, geom, classes)
-        return Frame(rgb=rgb, depth=depth, depth_behind=depth_behind.astype(np.float32),
-                     depth_mirror=depth_mirror, geom=geom, classes=classes, K=self.K.copy(), T_world_cam=T)
+        return Frame(rgb=rgb, depth=depth, depth_behind=depth_behind, depth_mirror=depth_mirror,
+                     geom=geom, classes=classes, K=self.K.copy(), T_world_cam=T)
 
     def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
         """Just the colour pass (for videos and figures)."""
@@ -180,22 +189,28 @@ class MujocoRenderer:
         return np.flipud(self._rgb).copy()
 
     def _linear_depth(self, zbuf: np.ndarray) -> np.ndarray:
-        """Reversed-Z depth buffer (1 = near, 0 = far) -> metric z-depth, +inf at far."""
-        z = np.flipud(zbuf).astype(np.float64)
+        """Reversed-Z depth buffer values (1 = near, 0 = far) -> metric z-depth, +inf at far."""
         n, f = self._near, self._far
         # reversed Z: buffer = n (f - z) / (z (f - n))  <=>  z = n f / (n + buffer (f - n))
-        depth = (n * f) / (n + z * (f - n))
-        depth[z <= 0.0] = np.inf
-        return depth.astype(np.float32)
+        with np.errstate(divide="ignore"):
+            depth = np.float32(n * f) / (np.float32(n) + zbuf * np.float32(f - n))
+        depth[zbuf <= 0.0] = np.inf
+        return depth
 
-    def _geom_ids(self) -> np.ndarray:
-        seg = np.flipud(self._seg).astype(np.int32)
-        segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # 0 = background
-        lut = np.full(self._scene.ngeom + 1, -1, np.int32)
-        for g in self._scene.geoms[: self._scene.ngeom]:
+    def _decode_segmentation(self, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ID colours -> (geom id, optical class) per pixel, -1 where no geom."""
+        ngeom = self._scene.ngeom
+        if ngeom < 255:  # ids fit the red channel
+            segid = seg[..., 0]
+        else:
+            s = seg.astype(np.int32)
+            segid = np.minimum(s[..., 0] | (s[..., 1] << 8) | (s[..., 2] << 16), ngeom + 1)
+        lut_geom = np.full(max(256, ngeom + 2), -1, np.int32)
+        for g in self._scene.geoms[:ngeom]:
             if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
-                lut[g.segid + 1] = g.objid
-        return lut[np.minimum(segid, self._scene.ngeom)]
+                lut_geom[g.segid + 1] = g.objid
+        lut_class = np.where(lut_geom >= 0, self._classes[np.maximum(lut_geom, 0)], -1).astype(np.int8)
+        return lut_geom[segid], lut_class[segid]
 
     def _mirror_depth(self, data, T, depth, geom, classes) -> np.ndarray:
         out = np.full(depth.shape, np.nan, np.float32)

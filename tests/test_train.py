@@ -52,7 +52,7 @@ def planes(tmp_path_factory):
 def _cfg(data, out, **kw) -> TrainConfig:
     base = dict(model="optigeo-r18", data=[str(data)], out=str(out), steps=6, batch_size=4,
                 lr_encoder=1e-3, lr_head=1e-3, amp="none", ckpt_every=1000, log_every=1,
-                progress=False, seed=3, loss={"local_num_patches": [4, 16, 64], "global_align_resolution": 24})
+                progress=False, seed=3, threads=1, loss={"local_num_patches": [4, 16, 64], "global_align_resolution": 24})
     base.update(kw)
     return TrainConfig.from_dict(base)
 
