@@ -55,18 +55,23 @@ def bench_scene(name: str, sensor: str, size: tuple[int, int], frames: int, bloc
         frame.masks()
         depth_sensor.measure(frame, rng)
 
+    def render_only():
+        renderer.render(data).masks()
+
     def bare_rgb():
         bare.update_scene(data, camera="view", scene_option=option)
         bare.render()
 
-    obs, rgb = [], []
+    obs, rgb, rend = [], [], []
     for _ in range(blocks):
         obs.append(_rate(observe, frames))
         rgb.append(_rate(bare_rgb, frames))
+        rend.append(_rate(render_only, frames))
     bare.close()
     renderer.close()
-    o, r = statistics.median(obs), statistics.median(rgb)
-    return {"scene": name, "obs_per_s": o, "bare_rgb_per_s": r, "ratio": o / r, "ngeom": world.model.ngeom}
+    o, r, f = statistics.median(obs), statistics.median(rgb), statistics.median(rend)
+    return {"scene": name, "obs_per_s": o, "bare_rgb_per_s": r, "render_per_s": f, "ratio": o / r,
+            "ngeom": world.model.ngeom}
 
 
 def run(args) -> int:
@@ -79,8 +84,12 @@ def run(args) -> int:
         raise ValueError("--frames and --blocks must be >= 1")
     print(f"bench sim: {size[0]}x{size[1]}, sensor {args.sensor}, {args.blocks} blocks x {args.frames} frames, "
           f"1 process, {os.cpu_count()} cores")
-    print(f"{'scene':18s} {'geoms':>5s} {'obs/s':>8s} {'bare RGB/s':>11s} {'ratio':>6s}")
+    print("obs = RGB + truth + masks + sensor depth; render = obs without the sensor model")
+    print(f"{'scene':18s} {'geoms':>5s} {'obs/s':>8s} {'bare RGB/s':>11s} {'ratio':>6s} {'render/s':>9s} "
+          f"{'ms: bare':>9s} {'passes+masks':>13s} {'sensor':>7s}")
     for name in [s.strip() for s in args.scenes.split(",") if s.strip()]:
         r = bench_scene(name, args.sensor, size, args.frames, args.blocks)
-        print(f"{r['scene']:18s} {r['ngeom']:5d} {r['obs_per_s']:8.1f} {r['bare_rgb_per_s']:11.1f} {r['ratio']:6.2f}")
+        ms_obs, ms_bare, ms_render = (1000 / r[k] for k in ("obs_per_s", "bare_rgb_per_s", "render_per_s"))
+        print(f"{r['scene']:18s} {r['ngeom']:5d} {r['obs_per_s']:8.1f} {r['bare_rgb_per_s']:11.1f} {r['ratio']:6.2f} "
+              f"{r['render_per_s']:9.1f} {ms_bare:9.2f} {ms_render:13.2f} {ms_obs - ms_render:7.2f}")
     return 0

@@ -186,10 +186,10 @@ def _align_irls(p: np.ndarray, q: np.ndarray, w: np.ndarray, shift: str, trunc: 
     for _ in range(iters):
         s, t = _wls(p, q, omega, tmask)
         r = np.abs(s * p + t - q) * ww
-        rv = np.sort(r[ww > 0])
-        med = float(rv[(rv.size - 1) // 2]) if rv.size else 1.0   # lower median, as torch.nanmedian
+        rv = r[ww > 0]
+        scale = float(rv.mean()) if rv.size and rv.mean() > 0 else 1.0  # as the torch version
         # L1 via reweighting by 1/|r|; truncated terms (r >= trunc) drop out of the fit.
-        omega = ww / np.maximum(r, max(eps * med, 1e-12))
+        omega = ww / np.maximum(r, max(eps * scale, 1e-12))
         if trunc is not None:
             omega = np.where(r < trunc, omega, 0.0)
     return _wls(p, q, omega, tmask)

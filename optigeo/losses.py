@@ -163,13 +163,19 @@ def global_loss(pred: Tensor, gt: Tensor, mask: Tensor, cfg: LossConfig) -> tupl
     w = m_lr.float() / q_lr[..., 2].clamp_min(1e-2)
     s, t, ok = align_points_scale_shift(p_lr.flatten(1, 2), q_lr.flatten(1, 2), w.flatten(1), cfg.trunc,
                                         cfg.global_shift, cfg.solver)
+    # A degenerate prediction (e.g. collapsed to a constant) has no affine fit; it must
+    # not escape the loss, so such samples are compared at the ratio of mean norms.
+    norm_ratio = (_masked_mean(gt.norm(dim=-1), m, (1, 2))
+                  / _masked_mean(pred.detach().float().norm(dim=-1), m, (1, 2)).clamp_min(1e-6))
+    s = torch.where(ok, s, norm_ratio.to(s.dtype))
+    t = torch.where(ok[:, None], t, torch.zeros_like(t))
     aligned = s[:, None, None, None] * pred + t[:, None, None, :]
     weight = 1.0 / gt[..., 2].clamp_min(1e-5)
     # Cap very near points (MoGe): 10x the mean weight.
     weight = weight.clamp_max(10.0 * _masked_mean(weight, m, (1, 2))[:, None, None])
     err = ((aligned - gt).abs().sum(-1) * weight)
-    loss = _masked_mean(err, m & ok[:, None, None], (1, 2))
-    return loss, s.detach()
+    loss = _masked_mean(err, m, (1, 2))
+    return loss, torch.where(ok, s, torch.zeros_like(s)).detach()
 
 
 def local_loss(pred: Tensor, gt: Tensor, mask: Tensor, focal: Tensor, level: int, cfg: LossConfig,

@@ -181,8 +181,11 @@ def _align_irls(p: Tensor, q: Tensor, w: Tensor, shift: str, trunc: float | None
         for _ in range(iters):
             s, t = _wls(pd, qd, omega, tmask)
             r = (s[:, None, None] * pd + t[:, None] - qd).abs() * ww
-            med = torch.nanmedian(torch.where(ww > 0, r, torch.nan).flatten(1), dim=1).values
-            floor = (eps * torch.nan_to_num(med, nan=1.0)).clamp_min(1e-12)
+            # floor keeps 1/|r| finite; its scale only needs the residuals' magnitude, and a
+            # masked mean is ~10x cheaper than nanmedian here
+            valid = (ww > 0).to(r.dtype)
+            scale = (r * valid).sum((1, 2)) / valid.sum((1, 2)).clamp_min(1.0)
+            floor = (eps * torch.where(scale > 0, scale, 1.0)).clamp_min(1e-12)
             omega = ww / torch.maximum(r, floor[:, None, None])
             if trunc is not None:
                 omega = torch.where(r < trunc, omega, 0)

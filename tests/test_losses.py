@@ -120,3 +120,12 @@ def test_config_validation_names_field(field, value):
         L.TermWeights(normal=-1.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         L.LossConfig().trunc = 2.0
+
+
+def test_collapsed_prediction_does_not_escape_the_global_loss():
+    gt, mask = _gt()
+    pred = torch.ones_like(gt, requires_grad=True)  # constant: no affine fit exists
+    loss, _ = L.global_loss(pred, gt, mask, L.LossConfig())
+    assert torch.all(loss > 1e-3)
+    loss.sum().backward()
+    assert pred.grad.abs().sum() > 0
