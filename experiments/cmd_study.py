@@ -17,7 +17,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/study", help="output folder")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted study in --out")
     parser.add_argument("--video", action="store_true", help="write an MP4 per trial")
-    parser.add_argument("--ray", metavar="ADDRESS", help="run trials as Ray tasks on an existing cluster")
+    parser.add_argument("--ray", metavar="ADDRESS", help="run trials as Ray tasks on an existing cluster ('auto', 'ray://host:port'; "
+                             "needs the ray extra)")
 
 
 def split(text: str) -> tuple[str, ...]:
@@ -28,12 +29,10 @@ def run(args) -> int:
     from experiments.study import StudyConfig, run_study
     from experiments.trial import TrialConfig
 
-    if args.ray:
-        raise ValueError("--ray is not available in this build (install the ray extra); use --workers")
     cfg = StudyConfig(scenes=split(args.scenes), trials=args.trials, sources=split(args.sources),
                       seed=args.seed, workers=args.workers, video=args.video,
                       trial=TrialConfig(sensor=args.sensor, time_limit=args.time_limit))
-    results = run_study(cfg, args.out, resume=args.resume)
+    results = run_study(cfg, args.out, resume=args.resume, ray_address=args.ray)
     for source, s in results["sources"].items():
         lo, hi = s["ci95"]
         print(f"{source:24s} success {s['success']}/{s['trials']} = {100 * s['success_rate']:.1f}% "

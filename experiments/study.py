@@ -78,8 +78,13 @@ def read_log(path: Path) -> list[dict]:
     return rows
 
 
-def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
-    """Run (or resume) a study into `out`; return results.json's content."""
+def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress: bool = True,
+              ray_address: str | None = None) -> dict:
+    """Run (or resume) a study into `out`; return results.json's content.
+
+    Trials run in `cfg.workers` processes, or as Ray tasks on the cluster at
+    `ray_address` (same results: every trial depends only on its own seed).
+    """
     out = ensure_writable_dir(out)
     validate(cfg)
     log_path = out / "trials.jsonl"
@@ -95,7 +100,7 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
         video_dir = out / "videos"
         video_dir.mkdir(exist_ok=True)
     todo = [(s, i, src, cfg, video_dir) for (s, i, src) in cfg.jobs() if (s, i, src) not in done]
-    _run_jobs(todo, cfg.workers, log_path, done, progress, total=len(cfg.jobs()))
+    _run_jobs(todo, cfg.workers, log_path, done, progress, total=len(cfg.jobs()), ray_address=ray_address)
     results = _results(cfg, [done[k] for k in cfg.jobs()])
     atomic_write_json(out / "results.json", results)
     from experiments.report import write_report
@@ -115,14 +120,30 @@ def _append(path: Path, row: dict) -> None:
         os.fsync(f.fileno())
 
 
-def _run_jobs(todo, workers, log_path, done, progress, total) -> None:
+def _ray_results(todo, address: str):
+    """Yield trial rows as Ray tasks finish (ray is an optional extra)."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--ray needs the ray extra: pip install -e '.[ray]'") from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    task = ray.remote(_job)
+    pending = [task.remote(job) for job in todo]
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(ready[0])
+
+
+def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=total, initial=total - len(todo), desc="trials", unit="trial", disable=not progress)
     try:
-        if workers == 1 or len(todo) <= 1:
+        pool = None
+        if ray_address:
+            results = _ray_results(todo, ray_address)
+        elif workers == 1 or len(todo) <= 1:
             results = map(_job, todo)
-            pool = None
         else:
             import multiprocessing as mp
 

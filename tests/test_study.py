@@ -82,3 +82,22 @@ def test_existing_log_needs_resume(tmp_path):
     (out / "trials.jsonl").write_text('{"scene": "x"}\n')
     assert main(["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1"]) == 2
     assert (out / "trials.jsonl").read_text() == '{"scene": "x"}\n'
+
+
+@pytest.mark.slow
+def test_ray_cluster_gives_the_same_trials(tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    ray_bin = Path(sys.executable).parent / "ray"
+    subprocess.run([str(ray_bin), "start", "--head", "--num-cpus=1", "--include-dashboard=false",
+                    "--disable-usage-stats"], env=env, check=True, capture_output=True)
+    try:
+        args = ["study", "--scenes", "glass_partition", "--trials", "1", "--sources", "sensor,oracle",
+                "--time-limit", "25"]
+        assert main(args + ["--ray", "auto", "--out", str(tmp_path / "ray")]) == 0
+    finally:
+        subprocess.run([str(ray_bin), "stop"], env=env, capture_output=True)
+    assert main(args + ["--out", str(tmp_path / "local")]) == 0
+    ray_trials = json.loads((tmp_path / "ray" / "results.json").read_text())["trials"]
+    local_trials = json.loads((tmp_path / "local" / "results.json").read_text())["trials"]
+    assert ray_trials == local_trials
