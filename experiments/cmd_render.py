@@ -12,7 +12,26 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sensor", default="d435", help="sensor preset (d435, d455, tof, ideal) or 'none'")
     parser.add_argument("--size", default="424x240", help="WIDTHxHEIGHT (default 424x240, max 1280x720)")
     parser.add_argument("--view", type=int, default=0, help="index into the world's views")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a sensor parameter, e.g. --set subpixel_std=0.1 (repeatable)")
     parser.add_argument("--renderer", default="mujoco", choices=["mujoco"], help="rendering backend")
+
+
+def parse_overrides(items: list[str]) -> dict[str, float | bool]:
+    """['a=0.1', 'b=true'] -> {'a': 0.1, 'b': True}; ValueError naming a malformed item."""
+    out: dict[str, float | bool] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r} is not FIELD=VALUE")
+        if value.lower() in ("true", "false"):
+            out[key] = value.lower() == "true"
+            continue
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--set {item!r}: value is not a number or true/false") from None
+    return out
 
 
 def run(args) -> int:
@@ -22,7 +41,10 @@ def run(args) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     sensor = None if args.sensor.lower() == "none" else args.sensor
+    overrides = parse_overrides(args.set)
+    if overrides and sensor is None:
+        raise ValueError("--set needs a sensor preset")
     out = render_world_frame(args.world, args.seed, args.out, sensor=sensor, size=parse_size(args.size),
-                             view=args.view)
+                             view=args.view, sensor_overrides=overrides)
     print(f"wrote {out} (preview: {out / 'preview.png'})")
     return 0

@@ -22,8 +22,7 @@ def preview_png(rgb: np.ndarray, depth: np.ndarray, sensor_depth: np.ndarray | N
     finite = np.isfinite(depth)
     vmax = float(np.percentile(depth[finite], 99)) if finite.any() else 1.0
     vmin = 0.0
-    cmap = matplotlib.colormaps["turbo"].copy()
-    cmap.set_bad("white")
+    cmap = matplotlib.colormaps["turbo"].with_extremes(bad="white")
 
     fig, axes = plt.subplots(1, 5, figsize=(22, 3.6), constrained_layout=True)
     axes[0].imshow(rgb)
@@ -32,14 +31,12 @@ def preview_png(rgb: np.ndarray, depth: np.ndarray, sensor_depth: np.ndarray | N
     im = axes[1].imshow(gt, cmap=cmap, vmin=vmin, vmax=vmax)
     axes[1].set_title("ground-truth depth (first surface)")
     if sensor_depth is not None:
-        s_cmap = cmap.copy()
-        s_cmap.set_bad("black")
+        s_cmap = cmap.with_extremes(bad="black")
         axes[2].imshow(np.where(sensor_depth > 0, sensor_depth, np.nan), cmap=s_cmap, vmin=vmin, vmax=vmax)
         axes[2].set_title("sensor depth (black = no return)")
         err = np.where((sensor_depth > 0) & finite, sensor_depth - np.where(finite, depth, 0), np.nan)
         lim = max(0.05, float(np.nanpercentile(np.abs(err), 98))) if np.isfinite(err).any() else 0.1
-        e_cmap = matplotlib.colormaps["coolwarm"].copy()
-        e_cmap.set_bad("black")
+        e_cmap = matplotlib.colormaps["coolwarm"].with_extremes(bad="black")
         eim = axes[3].imshow(err, cmap=e_cmap, vmin=-lim, vmax=lim)
         axes[3].set_title("sensor - truth (m; + = behind surface)")
         fig.colorbar(eim, ax=axes[3], fraction=0.046, label="m")

@@ -15,7 +15,8 @@ def sensor_rng(seed: int, frame: int = 0) -> np.random.Generator:
 
 
 def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str | None = "d435",
-                       size: tuple[int, int] = (424, 240), view: int = 0) -> Path:
+                       size: tuple[int, int] = (424, 240), view: int = 0,
+                       sensor_overrides: dict | None = None) -> Path:
     """Build a world, render `views[view]`, simulate `sensor`, write the frame folder `out`.
 
     Every input is validated before anything is written; the folder appears whole
@@ -32,7 +33,7 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
     from experiments.preview import preview_png
 
     camera = CameraSpec(*size)
-    cfg = sensor_config(sensor) if sensor else None
+    cfg = sensor_config(sensor, **(sensor_overrides or {})) if sensor else None
     out = Path(out)
     ensure_writable_dir(out.parent)
     world = build_world(world_name, seed)
