@@ -54,7 +54,7 @@ def _add(subparsers, name: str, module_name: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="optigeo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="optigeo", description="OptiGeo testbed: worlds, sensors, navigation study, training core")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, target in COMMANDS.items():
         if isinstance(target, str):

@@ -6,7 +6,6 @@ scenes instead."""
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 

@@ -8,6 +8,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from optigeo.atomic import atomic_write_bytes  # noqa: F401  (re-exported for experiments)
+
 
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
     """Create `path` (and parents) if needed and check it can be written.
@@ -25,22 +27,6 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise PermissionError(f"output directory {str(path)!r} is not writable")
     return path
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
-    try:
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.remove(tmp)
-        raise
 
 
 def atomic_write_json(path: str | os.PathLike, obj) -> None:

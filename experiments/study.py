@@ -10,7 +10,7 @@ from pathlib import Path
 
 from experiments.io import atomic_write_bytes, atomic_write_json, ensure_writable_dir
 from experiments.stats import summarise
-from experiments.trial import TrialConfig, TrialRecord, run_trial
+from experiments.trial import TrialConfig, run_trial
 
 STUDY_SCENES = ("glass_door", "glass_partition", "glass_obstacles")
 RESULT_KEYS = ("scene", "trial", "source", "seed", "outcome", "collided_with", "collided_class",

@@ -12,12 +12,13 @@ The exported graph (contract read by `optigeo.runtime.OnnxDepthModel`):
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from optigeo.atomic import atomic_path
 
 FORMAT_VERSION = "1"
 INPUT_NAME = "image"
@@ -113,9 +114,8 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
     image = np.random.default_rng(seed).random((1, 3, height, width), dtype=np.float32)
     meta = {"optigeo_format": FORMAT_VERSION, "model_name": config.name, "output_type": config.output,
             "input_height": str(height), "input_width": str(width), "patch_size": str(config.patch_size)}
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.tmp-", suffix=".onnx", dir=out.parent)
-    os.close(fd)
-    try:
+    with atomic_path(out, suffix=".onnx") as tmp_path:
+        tmp = str(tmp_path)
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # tracer warnings about shape-dependent Python branches
             torch.onnx.export(_wrapper(model), (torch.from_numpy(image),), tmp, dynamo=False,
@@ -133,8 +133,4 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
             raise ExportVerificationError(
                 f"{out}: onnxruntime depth differs from torch by {report['depth_max_abs']:.3g} "
                 f"> {cfg.rtol} x range {report['depth_range']:.3g}; not written")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return {**report, "path": str(out), "height": height, "width": width, "metadata": meta}

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from optigeo.atomic import atomic_write
 from optigeo.alignment import TrimmedFit, trimmed_scale_shift_stats
 from optigeo.frames import read_frame, read_index
 
@@ -82,16 +81,7 @@ def rehabilitate(teacher_depth: np.ndarray, sensor_depth: np.ndarray, tau: float
     return RehabResult(dense.astype(np.float32), fit)
 
 
-def _atomic_bytes(path: Path, write: Callable[[object], None]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+_atomic_bytes = atomic_write
 
 
 def _save_npy(path: Path, array: np.ndarray) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from worlds.optics import CLASS_INDEX, GROUP_OF_CLASS, OPTICAL_CLASSES, geom_classes
-from worlds.static_map import footprint_map, glass_map
+from worlds.static_map import glass_map
 from worlds.world import World
 
 MIN_CLEARANCE = 0.6  # m, start/goal to any obstacle (study scenes)

@@ -85,7 +85,6 @@ def glass_door(b: Builder, name: str, p0: Sequence[float], p1: Sequence[float], 
         The chosen values (leaf width, thickness, angle, framed, decal count).
     """
     p0, t, _, yaw = _along(p0, p1)
-    n = np.array([-t[1], t[0]])
     fw, gap, thick = 0.05, 0.004, b.uniform(0.008, 0.012)
     fmat = frame_material or b.plain(f"{name}_frame", b.colour(0.1, 0.5))
     centre = p0 + t * s
