@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 from optigeo.atomic import atomic_write_bytes  # noqa: F401  (re-exported for experiments)
