@@ -152,7 +152,9 @@ def _onnx_predictor(path: str, who: str) -> Callable[[np.ndarray, np.ndarray], t
         raise ValueError(f"{who} depth source: model file {path!r} does not exist")
     from optigeo.runtime import OnnxDepthModel  # lazy: onnxruntime only when used
 
-    model = OnnxDepthModel(path)
+    # one intra-op thread: bit-identical results on any machine, and no oversubscription
+    # when trials run in parallel processes
+    model = OnnxDepthModel(path, threads=1)
 
     def predict(rgb: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, str]:
         p = model.infer(rgb, K)
