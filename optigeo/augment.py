@@ -23,7 +23,7 @@ from optigeo.readers import Sample
 def size_for_tokens(tokens: int, aspect: float, patch: int = 16) -> tuple[int, int]:
     """(H, W) in pixels, multiples of `patch`, with about `tokens` patches and W/H ~ aspect.
 
-    Same rule as `optigeo.models.tokens_to_size` (kept here so numpy-only code can use it).
+    The paper's token control; `optigeo.models.tokens_to_size` calls this.
     """
     if tokens < 1 or aspect <= 0 or patch < 1:
         raise ValueError(f"size_for_tokens: need tokens >= 1, aspect > 0, patch >= 1; got {tokens}, {aspect}, {patch}")

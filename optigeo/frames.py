@@ -18,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from optigeo.atomic import current_umask
+
 LABEL_TYPES = ("synthetic", "sfm", "lidar", "sensor", "rehabilitated")
 MASK_NAMES = ("transparent", "mirror", "specular")
 
@@ -86,7 +88,7 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
     try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a frame folder is an ordinary folder
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a frame folder is an ordinary folder
         if not cv2.imwrite(str(tmp / "rgb.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
             raise OSError(f"could not write {tmp / 'rgb.png'}")
         np.save(tmp / "depth.npy", depth)
@@ -110,12 +112,6 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _require(path: Path) -> Path:

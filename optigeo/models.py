@@ -12,7 +12,6 @@ from a local file (`weights=PATH`), never from a hub.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from dataclasses import dataclass, field
 from typing import Literal
@@ -22,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from optigeo.augment import size_for_tokens
 from optigeo.heads import MultiScaleHead
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # belt and braces: timm may never reach a hub
@@ -255,12 +255,12 @@ def build_from_config(config: ModelConfig | dict) -> PointMapModel:
 
 
 def tokens_to_size(num_tokens: int, aspect: float, patch: int = 16) -> tuple[int, int]:
-    """(H, W) multiples of `patch` with (H/patch)*(W/patch) ~= num_tokens and W/H ~= aspect."""
-    if num_tokens < 1 or not aspect > 0:
-        raise ValueError(f"tokens_to_size: need num_tokens >= 1 and aspect > 0, got {num_tokens}, {aspect}")
-    rows = max(1, round(math.sqrt(num_tokens / aspect)))
-    cols = max(1, round(num_tokens / rows))
-    return rows * patch, cols * patch
+    """(H, W) multiples of `patch` with (H/patch)*(W/patch) ~= num_tokens and W/H ~= aspect.
+
+    The rule lives in the numpy-only `optigeo.augment.size_for_tokens` (the runtime and
+    readers use it without torch); this is its name on the model side.
+    """
+    return size_for_tokens(num_tokens, aspect, patch)
 
 
 def count_parameters(model: nn.Module) -> dict[str, int]:
