@@ -11,6 +11,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sources", default="sensor,oracle",
                         help="depth sources: sensor, oracle, student[:MODEL.onnx], custom:FILE.onnx|module:callable")
     parser.add_argument("--sensor", default="d435", help="sensor preset of the robot camera")
+    parser.add_argument("--sensor-set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a sensor parameter for every trial, e.g. --sensor-set glass_edge_prob=0 "
+                             "(repeatable; for stress sweeps and ablations)")
     parser.add_argument("--workers", type=int, default=1, help="trials in parallel processes")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the world seeds")
     parser.add_argument("--time-limit", type=float, default=90.0, help="seconds of simulated time per trial")
@@ -26,12 +29,14 @@ def split(text: str) -> tuple[str, ...]:
 
 
 def run(args) -> int:
+    from experiments.cmd_render import parse_overrides
     from experiments.study import StudyConfig, run_study
     from experiments.trial import TrialConfig
 
     cfg = StudyConfig(scenes=split(args.scenes), trials=args.trials, sources=split(args.sources),
                       seed=args.seed, workers=args.workers, video=args.video,
-                      trial=TrialConfig(sensor=args.sensor, time_limit=args.time_limit))
+                      trial=TrialConfig(sensor=args.sensor, time_limit=args.time_limit,
+                                        sensor_overrides=tuple(parse_overrides(args.sensor_set).items())))
     results = run_study(cfg, args.out, resume=args.resume, ray_address=args.ray)
     for source, s in results["sources"].items():
         lo, hi = s["ci95"]

@@ -46,13 +46,12 @@ class StudyConfig:
 def validate(cfg: StudyConfig) -> None:
     """Fail fast, before any trial runs: unknown scenes, sources or sensor presets."""
     from planners.depth_sources import make_depth_source
-    from sim.sensors import sensor_config
     from worlds.registry import WORLDS
 
     for scene in cfg.scenes:
         if scene not in WORLDS:
             raise ValueError(f"unknown scene {scene!r}; expected one of {sorted(WORLDS)}")
-    sensor_config(cfg.trial.sensor)
+    cfg.trial.sensor_config()
     for source in cfg.sources:
         make_depth_source(source)
 
@@ -90,10 +89,12 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
     log_path = out / "trials.jsonl"
     done = {}
     if resume:
+        _check_same_trials(cfg, out / _SETUP_FILE)
         for row in read_log(log_path):
             done[(row["scene"], row["trial"], row["source"])] = row
     elif log_path.exists() and log_path.stat().st_size:
         raise FileExistsError(f"{log_path} exists; pass --resume to continue it or choose another --out")
+    atomic_write_json(out / _SETUP_FILE, _trial_setup(cfg))
     _rewrite_log(log_path, list(done.values()))
     video_dir = None
     if cfg.video:
@@ -107,6 +108,29 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
 
     write_report(out, results, [done[k] for k in cfg.jobs()], cfg)
     return results
+
+
+_SETUP_FILE = "study_setup.json"
+
+
+def _trial_setup(cfg: StudyConfig) -> dict:
+    """What every logged trial depends on besides its (scene, trial, source) key."""
+    return json.loads(json.dumps({"seed": cfg.seed, "trial": asdict(cfg.trial)}))
+
+
+def _check_same_trials(cfg: StudyConfig, path: Path) -> None:
+    """A resumed study must run its trials as the logged ones ran (more scenes,
+    trials or sources are fine); otherwise the results would mix two setups."""
+    if not path.exists():
+        return  # a log from before the setup file existed: nothing to compare
+    logged, now = json.loads(path.read_text()), _trial_setup(cfg)
+    if logged != now:
+        diff = [k for k in sorted(set(logged["trial"]) | set(now["trial"]))
+                if logged["trial"].get(k) != now["trial"].get(k)]
+        if logged["seed"] != now["seed"]:
+            diff.insert(0, "seed")
+        raise ValueError(f"--resume: {path.parent} was run with different settings ({', '.join(diff)}); "
+                         "use the same options or another --out")
 
 
 def _rewrite_log(path: Path, rows: list[dict]) -> None:

@@ -18,6 +18,8 @@ class TrialConfig:
 
     Attributes:
         sensor: depth-sensor preset of the robot's camera.
+        sensor_overrides: ((field, value), ...) applied to the preset, e.g. for
+            sensor stress sweeps and ablations (`--sensor-set FIELD=VALUE`).
         width, height, fovy_deg: robot camera (D435 depth stream by default).
         time_limit: a trial that has not reached the goal by then is a timeout.
         control_rate: controller rate (Hz). perception_rate: depth frames per second
@@ -27,6 +29,7 @@ class TrialConfig:
     """
 
     sensor: str = "d435"
+    sensor_overrides: tuple[tuple[str, float | bool], ...] = ()
     width: int = 424
     height: int = 240
     fovy_deg: float = 58.0
@@ -45,6 +48,12 @@ class TrialConfig:
             raise ValueError(f"perception_rate={self.perception_rate!r} out of range 0.5..control_rate Hz")
         if not 0.05 <= self.goal_tolerance <= 2.0:
             raise ValueError(f"goal_tolerance={self.goal_tolerance!r} out of range 0.05..2 m")
+
+    def sensor_config(self):
+        """The robot camera's SensorConfig: the preset with the overrides applied."""
+        from sim.sensors import sensor_config
+
+        return sensor_config(self.sensor, **dict(self.sensor_overrides))
 
 
 @dataclass
@@ -94,7 +103,6 @@ def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: Tria
     from planners.types import Obs
     from planners.config import NavConfig
     from sim.camera import CameraSpec
-    from sim.sensors import sensor_config
     from sim.simulator import Simulator
     from worlds import build_world
     from worlds.static_map import footprint_map
@@ -103,7 +111,7 @@ def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: Tria
 
     world = build_world(scene, seed)
     source = make_depth_source(source_spec)
-    sim = Simulator(world, sensor_config(cfg.sensor), CameraSpec(cfg.width, cfg.height, cfg.fovy_deg), seed=seed)
+    sim = Simulator(world, cfg.sensor_config(), CameraSpec(cfg.width, cfg.height, cfg.fovy_deg), seed=seed)
     nav = Navigator(NavConfig(), world.static_map, world.goal)
     video = _Video(video_path, sim) if video_path else None
     truth = footprint_map(world.model)  # every class, glass included: the world as it is

@@ -67,6 +67,8 @@ def test_killed_study_resumes_to_the_same_results(tmp_path):
     (["--trials", "0"], "trials"),
     (["--sources", "student:/nonexistent/model.onnx"], "model.onnx"),
     (["--sensor", "kinect9"], "kinect9"),
+    (["--sensor-set", "glass_leak_prob=1.5"], "glass_leak_prob"),
+    (["--sensor-set", "no_such_field=1"], "no_such_field"),
 ])
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, message):
     code = main(["study", "--out", str(tmp_path / "s")] + argv)
@@ -82,6 +84,25 @@ def test_existing_log_needs_resume(tmp_path):
     (out / "trials.jsonl").write_text('{"scene": "x"}\n')
     assert main(["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1"]) == 2
     assert (out / "trials.jsonl").read_text() == '{"scene": "x"}\n'
+
+
+def test_sensor_overrides_reach_the_trial_sensor():
+    cfg = TrialConfig(sensor_overrides=(("glass_edge_prob", 0.0), ("glass_leak_prob", 0.5)))
+    sensor = cfg.sensor_config()
+    assert (sensor.preset, sensor.glass_edge_prob, sensor.glass_leak_prob) == ("d435", 0.0, 0.5)
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    out = tmp_path / "s"
+    args = ["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1", "--sources", "oracle",
+            "--time-limit", "5"]
+    assert main(args) == 0
+    log = (out / "trials.jsonl").read_text()
+    assert main(args + ["--resume", "--sensor-set", "glass_edge_prob=0"]) == 2
+    assert main(args + ["--resume", "--time-limit", "6"]) == 2
+    assert (out / "trials.jsonl").read_text() == log
+    assert main(args + ["--resume", "--trials", "2"]) == 0  # more trials of the same setup is fine
+    assert len(read_log(out / "trials.jsonl")) == 2
 
 
 @pytest.mark.slow
