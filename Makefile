@@ -1,7 +1,7 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
 # Both create .venv when missing. The demo installs the runtime only (no torch);
 # the tests add the training extra (torch 2.14.1 / torchvision 0.29.1, which pip
-# takes from this machine's disk) and pytest.
+# takes from this machine's disk), Mitsuba 3 (the physically based renderer) and pytest.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -18,7 +18,7 @@ $(VENV)/.runtime: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.train: pyproject.toml $(VENV)/.runtime
-	$(BIN)/pip install -q -e '.[train,test]'
+	$(BIN)/pip install -q -e '.[train,test,pbr]'
 	touch $@
 
 install: $(VENV)/.runtime

@@ -14,7 +14,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--view", type=int, default=0, help="index into the world's views")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a sensor parameter, e.g. --set subpixel_std=0.1 (repeatable)")
-    parser.add_argument("--renderer", default="mujoco", choices=["mujoco"], help="rendering backend")
+    parser.add_argument("--renderer", default="mujoco", choices=["mujoco", "mitsuba"],
+                        help="rendering backend: mujoco (raster) or mitsuba (path tracer, pip install -e '.[pbr]')")
+    parser.add_argument("--spp", type=int, default=None,
+                        help="mitsuba samples per pixel, 1..4096 (default 64); mitsuba only")
 
 
 def parse_overrides(items: list[str]) -> dict[str, float | bool]:
@@ -45,6 +48,6 @@ def run(args) -> int:
     if overrides and sensor is None:
         raise ValueError("--set needs a sensor preset")
     out = render_world_frame(args.world, args.seed, args.out, sensor=sensor, size=parse_size(args.size),
-                             view=args.view, sensor_overrides=overrides)
+                             view=args.view, sensor_overrides=overrides, renderer=args.renderer, spp=args.spp)
     print(f"wrote {out} (preview: {out / 'preview.png'})")
     return 0

@@ -50,10 +50,12 @@ class TrialConfig:
             raise ValueError(f"goal_tolerance={self.goal_tolerance!r} out of range 0.05..2 m")
 
     def sensor_config(self):
-        """The robot camera's SensorConfig: the preset with the overrides applied."""
-        from sim.sensors import sensor_config
+        """The robot camera's sensor config: the preset with the overrides applied
+        (a physically based preset such as d435-pbr gives an ActiveStereoConfig)."""
+        from sim.sensors import PBR_PRESETS, pbr_config, sensor_config
 
-        return sensor_config(self.sensor, **dict(self.sensor_overrides))
+        make = pbr_config if self.sensor in PBR_PRESETS else sensor_config
+        return make(self.sensor, **dict(self.sensor_overrides))
 
 
 @dataclass

@@ -213,37 +213,52 @@ class MujocoRenderer:
         return lut_geom[segid], lut_class[segid]
 
     def _mirror_depth(self, data, T, depth, geom, classes) -> np.ndarray:
-        out = np.full(depth.shape, np.nan, np.float32)
-        rows, cols = np.nonzero(classes == _MIRROR)
-        if rows.size == 0:
-            return out
-        rays_cam = self._rays[rows, cols]  # z = 1
-        z = depth[rows, cols].astype(np.float64)
-        R, c = T[:3, :3], T[:3, 3]
-        dirs = rays_cam @ R.T
-        norm = np.linalg.norm(dirs, axis=1, keepdims=True)
-        hit = c + dirs * z[:, None]
-        unit = dirs / norm
-        normal = data.geom_xmat[geom[rows, cols]].reshape(-1, 3, 3)[:, :, 2]  # +Z face reflects
-        refl = unit - 2.0 * np.sum(unit * normal, axis=1, keepdims=True) * normal
-        refl /= np.linalg.norm(refl, axis=1, keepdims=True)
-        start = hit + _RAY_EPS * refl
-        # mj_multiRay shares one origin; reflected rays start on the mirror, so
-        # cast them one by one on a sub-grid and fill the rest from it.
-        stride = max(1, int(np.ceil(np.sqrt(rows.size / _MAX_MIRROR_RAYS))))
-        cast = (rows % stride == 0) & (cols % stride == 0)
-        groups = np.ones(6, np.uint8)
-        groups[GROUP_ROBOT] = 0
-        gid = np.empty(1, np.int32)
-        dist = np.full(rows.size, -1.0)
-        for i in np.flatnonzero(cast):
-            dist[i] = mujoco.mj_ray(self.model, data, start[i], refl[i], groups, 1, -1, gid)
-        if stride > 1:
-            grid = np.full(((depth.shape[0] + stride - 1) // stride, (depth.shape[1] + stride - 1) // stride), np.nan)
-            grid[rows[cast] // stride, cols[cast] // stride] = dist[cast]
-            dist = grid[rows // stride, cols // stride]
-            dist = np.where(np.isnan(dist), -1.0, dist)
-        path = z * norm[:, 0] + dist + _RAY_EPS
-        virtual = np.where(dist >= 0, path / norm[:, 0], np.inf)
-        out[rows, cols] = virtual
+        return mirror_virtual_depth(self.model, data, self._rays, T, depth, geom, classes)
+
+
+def mirror_virtual_depth(model: mujoco.MjModel, data: mujoco.MjData, rays: np.ndarray, T: np.ndarray,
+                         depth: np.ndarray, geom: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """Virtual z-depth of mirror pixels (the Frame's `depth_mirror`), by MuJoCo ray casting.
+
+    Args:
+        rays: (H, W, 3) camera-frame pixel rays with z = 1 (`pixel_rays`).
+        T: OpenCV T_world_cam; depth, geom, classes: the first-surface images.
+
+    Returns:
+        (H, W) float32: camera -> mirror -> first surface path length as z along the
+        pixel ray; NaN off mirrors, +inf where the reflection hits nothing.
+    """
+    out = np.full(depth.shape, np.nan, np.float32)
+    rows, cols = np.nonzero(classes == _MIRROR)
+    if rows.size == 0:
         return out
+    rays_cam = rays[rows, cols]  # z = 1
+    z = depth[rows, cols].astype(np.float64)
+    R, c = T[:3, :3], T[:3, 3]
+    dirs = rays_cam @ R.T
+    norm = np.linalg.norm(dirs, axis=1, keepdims=True)
+    hit = c + dirs * z[:, None]
+    unit = dirs / norm
+    normal = data.geom_xmat[geom[rows, cols]].reshape(-1, 3, 3)[:, :, 2]  # +Z face reflects
+    refl = unit - 2.0 * np.sum(unit * normal, axis=1, keepdims=True) * normal
+    refl /= np.linalg.norm(refl, axis=1, keepdims=True)
+    start = hit + _RAY_EPS * refl
+    # mj_multiRay shares one origin; reflected rays start on the mirror, so
+    # cast them one by one on a sub-grid and fill the rest from it.
+    stride = max(1, int(np.ceil(np.sqrt(rows.size / _MAX_MIRROR_RAYS))))
+    cast = (rows % stride == 0) & (cols % stride == 0)
+    groups = np.ones(6, np.uint8)
+    groups[GROUP_ROBOT] = 0
+    gid = np.empty(1, np.int32)
+    dist = np.full(rows.size, -1.0)
+    for i in np.flatnonzero(cast):
+        dist[i] = mujoco.mj_ray(model, data, start[i], refl[i], groups, 1, -1, gid)
+    if stride > 1:
+        grid = np.full(((depth.shape[0] + stride - 1) // stride, (depth.shape[1] + stride - 1) // stride), np.nan)
+        grid[rows[cast] // stride, cols[cast] // stride] = dist[cast]
+        dist = grid[rows // stride, cols // stride]
+        dist = np.where(np.isnan(dist), -1.0, dist)
+    path = z * norm[:, 0] + dist + _RAY_EPS
+    virtual = np.where(dist >= 0, path / norm[:, 0], np.inf)
+    out[rows, cols] = virtual
+    return out

@@ -13,7 +13,7 @@ from sim.camera import CameraSpec
 from sim.frame import Frame
 from sim.render import MujocoRenderer
 from sim.robot import CAMERA, RobotConfig, RobotState, add_robot
-from sim.sensors import DepthSensor, SensorConfig
+from sim.sensors import ActiveStereoConfig, ActiveStereoSensor, DepthSensor, SensorConfig
 from worlds.optics import OPTICAL_CLASSES, geom_classes
 from worlds.world import Pose2D, World
 
@@ -40,13 +40,15 @@ class Simulator:
 
     Args:
         world: a compiled world (the robot is added to a copy of its MJCF).
-        sensor: the depth-sensor model config.
+        sensor: the depth-sensor model: a parametric SensorConfig (runs on the
+            rendered frame) or an ActiveStereoConfig (`d435-pbr`: re-renders the IR
+            pair with Mitsuba and matches it, seconds per frame).
         camera: the robot camera (default D435 depth stream, 424x240).
         robot: base geometry and limits.
         seed: seeds the sensor noise stream.
     """
 
-    def __init__(self, world: World, sensor: SensorConfig, camera: CameraSpec | None = None,
+    def __init__(self, world: World, sensor: SensorConfig | ActiveStereoConfig, camera: CameraSpec | None = None,
                  robot: RobotConfig | None = None, seed: int = 0):
         self.world = world
         self.camera = camera or CameraSpec()
@@ -58,7 +60,7 @@ class Simulator:
         self.robot = RobotState(self.model, self.robot_cfg)
         self._classes = geom_classes(self.model)
         self.renderer = MujocoRenderer(self.model, self.camera, camera_name=CAMERA)
-        self.sensor = DepthSensor(sensor)
+        self.sensor = ActiveStereoSensor(sensor) if isinstance(sensor, ActiveStereoConfig) else DepthSensor(sensor)
         self.rng = np.random.default_rng([seed, 0xD435])
         self.time = 0.0
         self.collision: Collision | None = None
@@ -95,7 +97,10 @@ class Simulator:
         """Render the robot camera and run the sensor model on it."""
         mujoco.mj_forward(self.model, self.data)
         frame = self.renderer.render(self.data)
-        depth = self.sensor.measure(frame, self.rng)
+        if isinstance(self.sensor, ActiveStereoSensor):
+            depth = self.sensor.measure_scene(self.model, self.data, frame.T_world_cam, self.camera, self.rng)
+        else:
+            depth = self.sensor.measure(frame, self.rng)
         return Observation(frame, depth, self.pose, self.time)
 
     def _first_contact(self) -> Collision | None:

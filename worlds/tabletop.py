@@ -9,12 +9,17 @@ above the table looking down 30-70 deg at a group of objects 0.35-1.3 m away):
 each view aims at a point between one object and the group's centroid, so a
 few objects fill a few percent of the image and the background behind a glass
 is mostly the table top a few cm to ~20 cm behind it.
+
+`OBJECT_CENTRIC` instead gives the paper's rendering recipe: no bottles, a
+larger room and 8 orbit views 1.2-2.0 m out with per-view focal lengths
+(worlds.orbit); its views' focal lengths are in params["layout"]["views"].
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -23,6 +28,7 @@ from worlds.builder import Appearance, Builder
 from worlds.elements import mirror_panel, room_shell
 from worlds.geometry import look_at
 from worlds.glassware import place_glassware
+from worlds.orbit import OrbitConfig, orbit_views
 from worlds.props import cabinet, chair, metal_object, table
 from worlds.world import World
 
@@ -39,6 +45,11 @@ class TabletopConfig:
     min_clearance: smallest eye-to-glassware distance (m); keeps glass beyond
         the D435's min-Z (0.28 m).
     n_views: number of orbiting views.
+    room_size: range of the room's length and width (m).
+    views: "cleargrasp" (the close capture views above) or "orbit" (the
+        paper's rendering orbit, drawn by `orbit`; n_views and the view_*
+        fields are then unused).
+    orbit: orbit view ranges when views == "orbit".
     """
 
     appearance: Appearance = field(default_factory=Appearance)
@@ -50,6 +61,9 @@ class TabletopConfig:
     view_elevation_deg: tuple[float, float] = (30.0, 70.0)
     min_clearance: float = 0.35
     n_views: int = 6
+    room_size: tuple[float, float] = (4.0, 5.0)
+    views: Literal["cleargrasp", "orbit"] = "cleargrasp"
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
 
     def __post_init__(self) -> None:
         for name in ("cups", "wine_glasses", "bottles"):
@@ -68,6 +82,10 @@ class TabletopConfig:
             raise ValueError(f"TabletopConfig.min_clearance={self.min_clearance}: expected 0..1 m")
         if not 1 <= self.n_views <= 32:
             raise ValueError(f"TabletopConfig.n_views={self.n_views}: expected 1..32")
+        if not 3.0 <= self.room_size[0] <= self.room_size[1] <= 10.0:
+            raise ValueError(f"TabletopConfig.room_size={self.room_size}: expected 3 <= min <= max <= 10 m")
+        if self.views not in ("cleargrasp", "orbit"):
+            raise ValueError(f"TabletopConfig.views={self.views!r}: expected 'cleargrasp' or 'orbit'")
 
 
 def _clearance(eye: np.ndarray, p: dict, top: float) -> float:
@@ -111,7 +129,7 @@ def _views(b: Builder, cfg: TabletopConfig, items: list[dict], top: float) -> tu
 def tabletop_scene(seed: int, cfg: TabletopConfig = TabletopConfig()) -> World:
     """A dining-room table with glassware; views look down at it from 0.3-1.3 m."""
     b = Builder(np.random.default_rng(seed), cfg.appearance)
-    L, W, H = b.uniform(4.0, 5.0), b.uniform(4.0, 5.0), b.uniform(2.5, 2.8)
+    L, W, H = b.uniform(*cfg.room_size), b.uniform(*cfg.room_size), b.uniform(2.5, 2.8)
     mats = room_materials(b, "room")
     room_shell(b, "room", 0.0, L, 0.0, W, H, mats["wall"], mats["floor"], mats["ceiling"])
     b.lights(0.8, L - 0.8, 0.8, W - 0.8, H, max_lights=2)
@@ -135,7 +153,18 @@ def tabletop_scene(seed: int, cfg: TabletopConfig = TabletopConfig()) -> World:
         mirror_panel(b, "mirror0", (0.0, b.uniform(1.0, W - 1.0)), (1.0, 0.0), b.uniform(0.6, 1.2), 0.6, 1.9)
     else:
         metal_object(b, "metal0", 0.3, b.uniform(0.5, W - 0.5), "bin")
-    views, view_values = _views(b, cfg, items, top)
     layout = {"L": L, "W": W, "H": H, "table": {"x": tx, "y": ty, "hx": hx, "hy": hy, "top": top},
-              "counts": counts, "glassware": items, "extra": extra, "views": view_values}
+              "counts": counts, "glassware": items, "extra": extra}
+    if cfg.views == "orbit":
+        def views(model):  # the occlusion test needs the compiled model
+            poses, layout["views"] = orbit_views(model, cfg.orbit, b.rng, items, top, (0.0, L, 0.0, W))
+            return poses
+
+        return finish_world(b, "tabletop_orbit", seed, views, layout)
+    views, layout["views"] = _views(b, cfg, items, top)
     return finish_world(b, "tabletop_glassware", seed, views, layout)
+
+
+# The paper's object-centric optical subset: glassware only, a room large enough
+# for the 2 m orbit, 8 orbit views.
+OBJECT_CENTRIC = TabletopConfig(bottles=(0, 0), room_size=(6.0, 7.0), views="orbit")

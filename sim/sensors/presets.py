@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from sim.sensors.active_stereo_config import PBR_PRESETS
 from sim.sensors.config import SensorConfig
 
 PRESETS: dict[str, SensorConfig] = {
@@ -73,14 +74,23 @@ PRESETS: dict[str, SensorConfig] = {
 def sensor_config(preset: str, **overrides) -> SensorConfig:
     """The named preset with some fields replaced.
 
+    The physically based presets (`PBR_PRESETS`: d435-pbr, d455-pbr) re-render the
+    scene, so they have their own config: `pbr_config` in sim.sensors.active_stereo_config.
+
     Raises:
-        ValueError: unknown preset (lists the presets), unknown field (lists the
-            fields), or an override outside its allowed range.
+        ValueError: unknown preset (lists the presets), a physically based preset
+            (says where it lives), unknown field (lists the fields), or an override
+            outside its allowed range.
     """
+    if preset in PBR_PRESETS:
+        raise ValueError(f"sensor preset {preset!r} is physically based: it re-renders the scene with Mitsuba "
+                         "and needs the world, not a frame; use sim.sensors.ActiveStereoSensor(pbr_config("
+                         f"{preset!r})).measure_scene(...). Frame-based presets: {sorted(PRESETS)}")
     try:
         base = PRESETS[preset]
     except KeyError:
-        raise ValueError(f"unknown sensor preset {preset!r}; expected one of {sorted(PRESETS)}") from None
+        raise ValueError(f"unknown sensor preset {preset!r}; expected one of {sorted(PRESETS)} "
+                         f"(physically based, via pbr_config: {sorted(PBR_PRESETS)})") from None
     unknown = sorted(set(overrides) - set(SensorConfig.field_names()))
     if unknown:
         raise ValueError(f"unknown SensorConfig field(s) {unknown}; valid fields: {list(SensorConfig.field_names())}")
