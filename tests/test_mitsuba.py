@@ -228,14 +228,14 @@ def test_render_command_bad_spp_exit_2(tmp_path, capsys, argv, message):
 
 
 def test_variant_falls_back_to_scalar_without_a_working_llvm(monkeypatch):
-    import sim.mitsuba_scene as ms
+    import sim.mitsuba_variant as mv
 
-    monkeypatch.setattr(ms, "_llvm_library", lambda: None)
-    assert ms.choose_variant.__wrapped__() == "scalar_rgb"
+    monkeypatch.setattr(mv, "_llvm_library", lambda: None)
+    assert mv.choose_variant.__wrapped__() == "scalar_rgb"
     # the system LLVM 15 makes drjit abort: the probe subprocess dies, this process does not
     bad = "/usr/lib/x86_64-linux-gnu/libLLVM-15.so"
-    monkeypatch.setattr(ms, "_llvm_library", lambda: bad if os.path.exists(bad) else "/nonexistent/libLLVM.so")
-    assert ms.choose_variant.__wrapped__() == "scalar_rgb"
+    monkeypatch.setattr(mv, "_llvm_library", lambda: bad if os.path.exists(bad) else "/nonexistent/libLLVM.so")
+    assert mv.choose_variant.__wrapped__() == "scalar_rgb"
 
 
 def test_bsdf_override_no_lights_and_set_bsdf():

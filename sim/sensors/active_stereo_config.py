@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
+
+from sim.sensors.config import ConfigFields
 
 
 @dataclass(frozen=True)
-class ActiveStereoConfig:
+class ActiveStereoConfig(ConfigFields):
     """A rendered active-stereo camera. Units: metres, degrees, pixels of the IR images.
 
     Attributes:
@@ -101,14 +103,6 @@ class ActiveStereoConfig:
                              f"ir_albedo_max={self.ir_albedo_max!r}")
         if self.block_size % 2 == 0:
             raise ValueError(f"ActiveStereoConfig.block_size={self.block_size!r}: expected an odd number")
-
-    def to_dict(self) -> dict:
-        """Every parameter, JSON-serialisable (inf written as the string "inf")."""
-        return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(self).items()}
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 _INF = math.inf

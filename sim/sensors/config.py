@@ -16,8 +16,20 @@ SensorKind = Literal["stereo", "tof", "ideal"]
 SENSOR_KINDS: tuple[str, ...] = ("stereo", "tof", "ideal")
 
 
+class ConfigFields:
+    """What every sensor config dataclass shares: its parameters as JSON and its field names."""
+
+    def to_dict(self) -> dict:
+        """Every parameter, JSON-serialisable (inf written as the string "inf")."""
+        return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
 @dataclass(frozen=True)
-class SensorConfig:
+class SensorConfig(ConfigFields):
     """A depth sensor. Units: metres, pixels (of the rendered frame), degrees.
 
     Attributes:
@@ -158,13 +170,6 @@ class SensorConfig:
                 f"SensorConfig.specular_lobe_deg={self.specular_lobe_deg!r} must be below "
                 f"specular_grazing_deg={self.specular_grazing_deg!r}")
 
-    def to_dict(self) -> dict:
-        """Every parameter, JSON-serialisable (inf written as the string "inf")."""
-        return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(self).items()}
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 _INF = math.inf
