@@ -9,7 +9,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--world", required=True, help="world name (see `optigeo worlds`)")
     parser.add_argument("--seed", type=int, default=0, help="world and sensor seed")
     parser.add_argument("--out", required=True, help="frame folder to write")
-    parser.add_argument("--sensor", default="d435", help="sensor preset (d435, d455, tof, ideal) or 'none'")
+    parser.add_argument("--sensor", default="d435", help="sensor preset (d435, d455, tof, ideal; d435-pbr, d455-pbr re-render with Mitsuba) or 'none'")
     parser.add_argument("--size", default="424x240", help="WIDTHxHEIGHT (default 424x240, max 1280x720)")
     parser.add_argument("--view", type=int, default=0, help="index into the world's views")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",

@@ -71,14 +71,16 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
 
     from optigeo.frames import write_frame
     from sim.camera import CameraSpec
-    from sim.sensors import DepthSensor, sensor_config
+    from sim.sensors import PBR_PRESETS, ActiveStereoSensor, DepthSensor, pbr_config, sensor_config
     from worlds import build_world
 
     from experiments.preview import preview_png
 
     check_renderer(renderer, spp)
     camera = CameraSpec(*size)
-    cfg = sensor_config(sensor, **(sensor_overrides or {})) if sensor else None
+    pbr_sensor = sensor in PBR_PRESETS  # re-renders the IR pair: needs the scene, not the frame
+    make_config = pbr_config if pbr_sensor else sensor_config
+    cfg = make_config(sensor, **(sensor_overrides or {})) if sensor else None
     out = Path(out)
     ensure_writable_dir(out.parent)
     world = build_world(world_name, seed)
@@ -91,7 +93,12 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
         frame = backend.render(data, world.views[view])
     finally:
         backend.close()
-    sensor_depth = DepthSensor(cfg).measure(frame, sensor_rng(seed, view)) if cfg else None
+    sensor_depth = None
+    if pbr_sensor:
+        sensor_depth = ActiveStereoSensor(cfg).measure_scene(world.model, data, frame.T_world_cam, camera,
+                                                             sensor_rng(seed, view))
+    elif cfg:
+        sensor_depth = DepthSensor(cfg).measure(frame, sensor_rng(seed, view))
     masks = frame.masks()
     meta = {
         "world": world_name,

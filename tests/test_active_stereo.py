@@ -46,6 +46,16 @@ def test_matcher_recovers_known_disparity_and_depth(disparity):
     assert np.nanmedian(np.abs(z - f * baseline / disparity)) / (f * baseline / disparity) < 0.02
 
 
+def test_only_the_left_band_is_invalid():
+    """A left-referenced matcher cannot search the first num_disparities columns (the
+    D435's documented left invalid band); the right edge, seen by both imagers, is measured."""
+    tex = _texture(3)
+    left, right = _image(tex, 0.0), _image(tex, 6.0)
+    d = match(left, right, MatcherParams(num_disparities=32))
+    assert np.isfinite(d[:, :32]).mean() < 0.05
+    assert np.isfinite(d[:, -32:]).mean() > 0.6
+
+
 def test_subpixel_refinement_removes_pixel_locking():
     tex = _texture(2)
     left, right = _image(tex, 0.0), _image(tex, 7.5)  # half-pixel: SGBM's worst case

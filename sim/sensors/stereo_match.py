@@ -109,6 +109,22 @@ def _raw_disparity(matcher: cv2.StereoSGBM, left: np.ndarray, right: np.ndarray)
     return d
 
 
+def _right_disparity(matcher: cv2.StereoSGBM, left: np.ndarray, right: np.ndarray,
+                     params: MatcherParams) -> np.ndarray:
+    """Disparity of `right`'s pixels (match at x + d in `left`), NaN where none.
+
+    Matched as the mirrored pair with the roles swapped. SGBM leaves the first
+    num_disparities columns of its reference image unmatched; mirrored, that band
+    would sit at the right edge, which a real left-referenced D435 does measure
+    (only its left band is invalid). So the mirrored pair is padded by that band
+    first and the padding cropped off again.
+    """
+    pad = params.num_disparities
+    mirrored = [cv2.copyMakeBorder(np.ascontiguousarray(img[:, ::-1]), 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+                for img in (right, left)]
+    return _raw_disparity(matcher, *mirrored)[:, pad:][:, ::-1]
+
+
 def lr_consistent(d_left: np.ndarray, d_right: np.ndarray, max_diff: float) -> np.ndarray:
     """Boolean (H, W): the left disparity agrees with the right view's disparity at
     the pixel it maps to, |dL(x) - dR(x - dL(x))| <= max_diff (False where either is NaN).
@@ -147,9 +163,7 @@ def match(left: np.ndarray, right: np.ndarray, params: MatcherParams) -> np.ndar
     if params.min_texture > 0:
         d_left[window_std(left, params.block_size) < params.min_texture] = np.nan
     if params.lr_max_diff >= 0:
-        d_right = _raw_disparity(matcher, np.ascontiguousarray(right[:, ::-1]),
-                                 np.ascontiguousarray(left[:, ::-1]))[:, ::-1]
-        d_left[~lr_consistent(d_left, d_right, params.lr_max_diff)] = np.nan
+        d_left[~lr_consistent(d_left, _right_disparity(matcher, left, right, params), params.lr_max_diff)] = np.nan
     if params.refine_iters > 0:
         d_left = refine_disparity(left, right, d_left, params.block_size, params.refine_iters,
                                   params.refine_sigma)
