@@ -36,6 +36,7 @@ def bench_scene(name: str, sensor: str, size: tuple[int, int], frames: int, bloc
     from sim.render import MujocoRenderer
     from sim.sensors import DepthSensor, sensor_config
     from worlds import build_world
+    from worlds.optics import GROUP_ROBOT
 
     world = build_world(name, 0)
     data = mujoco.MjData(world.model)
@@ -48,7 +49,8 @@ def bench_scene(name: str, sensor: str, size: tuple[int, int], frames: int, bloc
 
     bare = mujoco.Renderer(world.model, camera.height, camera.width)
     option = mujoco.MjvOption()
-    option.geomgroup[:] = renderer._option.geomgroup
+    option.geomgroup[:] = 1  # the groups MujocoRenderer draws: all but the robot's
+    option.geomgroup[GROUP_ROBOT] = 0
 
     def observe():
         frame = renderer.render(data)
