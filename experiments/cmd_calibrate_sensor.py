@@ -100,7 +100,24 @@ def run(args: argparse.Namespace) -> int:
         "real_range": {k: list(v) for k, v in real.items()},
         "seconds": {"render": t_render, "total": t_total}}))
     print(f"wrote {out / 'calibrate_sensor.json'}")
+    _print_pane_returns(args.preset, pbr_cfg, size)
     return 0
+
+
+def _print_pane_returns(preset: str, pbr_cfg, size) -> None:
+    """The term the statistics above leave free: returns from inside a pane."""
+    import dataclasses
+
+    from experiments.pane_returns import format_pane_returns, pane_returns
+    from sim.camera import CameraSpec
+    from sim.sensors import ActiveStereoSensor, DepthSensor, sensor_config
+
+    base = sensor_config(preset)
+    sensors = {preset: DepthSensor(base),
+               f"{preset} glass_surface_prob=0.04": DepthSensor(dataclasses.replace(base, glass_surface_prob=0.04)),
+               pbr_cfg.preset: ActiveStereoSensor(pbr_cfg)}
+    seeds = list(range(6))
+    print(format_pane_returns(pane_returns(sensors, seeds, camera=CameraSpec(*size)), seeds))
 
 
 def _finite_or_none(obj):

@@ -16,13 +16,17 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
   inside the window wins the match over the background seen through the glass
   (T^2 ~ 0.92 but refracted and blurred), giving the real 11-47% of returns
   within 1 cm and median errors of 11-49 mm that pure leakage cannot.
-- glass_surface_prob 0.04: clean glass carries no texture of its own. At normal
-  incidence the surface reflects R(0) = 4% of the pattern while T^2 ~ 92% reaches
-  the background, so a correlation window locks onto the surface about
-  R / (R + T^2) ~ 4% of the time (Fresnel-weighted and lobe-limited away from
-  normal). The tabletop statistics do not constrain it (the same table at 0, 0.05
-  and 0.2; curved glassware rarely meets the lobe), so physics sets it; the
-  earlier 0.2 was a guess with no evidence behind it.
+- glass_surface_prob 0 (stereo presets): clean glass has no texture of its own, and
+  what it reflects is imaged at the mirror-image depth, not on the pane: the
+  projector's glare at twice the glass distance, the room's reflection beyond it.
+  So a stereo camera gets no returns from the pane's interior; it sees the pane
+  only at its edges (glass_edge_prob, calibrated) and where it carries stickers or
+  fittings (real geometry). The tabletop statistics do not constrain this term (the
+  same at 0, 0.05 and 0.2), and `d435-pbr`, which path-traces the IR pair and
+  matches it, gives 0.01% of interior door pixels at the glass depth seen from
+  2 m, against 0.63% with the earlier 0.04 (a Fresnel R/(R+T^2) guess that placed
+  the reflected pattern on the pane). ToF keeps its surface term: its own light
+  reflected at normal incidence does come back with the glass's path length.
 - opaque dropout: 1% unconditional; up to 30% more on surfaces with no passive
   texture once the projected pattern fades (min(1, (z / 6 m)^2)); a ramp from
   80 deg incidence to grazing. Occlusion holes come from the geometry.
@@ -42,14 +46,14 @@ PRESETS: dict[str, SensorConfig] = {
         subpixel_std=0.08, disparity_step=1.0 / 32.0, matching_width=1280.0, match_window_px=9.0,
         opaque_dropout_prob=0.01, opaque_textureless_prob=0.3, texture_contrast=0.02, projector_range=6.0,
         opaque_grazing_deg=80.0,
-        glass_surface_prob=0.04, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
+        glass_surface_prob=0.0, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
         glass_edge_prob=0.3, glass_edge_contrast=6.0,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "d455": SensorConfig(
         preset="d455", kind="stereo", min_range=0.52, max_range=20.0, baseline=0.095,
         subpixel_std=0.08, disparity_step=1.0 / 32.0, matching_width=1280.0, opaque_dropout_prob=0.03,
-        glass_surface_prob=0.04, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
+        glass_surface_prob=0.0, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "tof": SensorConfig(
