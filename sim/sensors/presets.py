@@ -24,9 +24,10 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
   fittings (real geometry). The tabletop statistics do not constrain this term (the
   same at 0, 0.05 and 0.2), and `d435-pbr`, which path-traces the IR pair and
   matches it, gives 0.01% of interior door pixels at the glass depth seen from
-  2 m, against 0.63% with the earlier 0.04 (a Fresnel R/(R+T^2) guess that placed
-  the reflected pattern on the pane). ToF keeps its surface term: its own light
-  reflected at normal incidence does come back with the glass's path length.
+  2 m, against 0.50% with the earlier 0.04 (a Fresnel R/(R+T^2) guess that placed
+  the reflected pattern on the pane; `optigeo calibrate-sensor` prints both). ToF
+  keeps its surface term: its own light reflected at normal incidence does come
+  back with the glass's path length.
 - opaque dropout: 1% unconditional; up to 30% more on surfaces with no passive
   texture once the projected pattern fades (min(1, (z / 6 m)^2)); a ramp from
   80 deg incidence to grazing. Occlusion holes come from the geometry.
