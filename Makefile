@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-slow install install-train clean
+.PHONY: demo test test-slow install install-train llvm clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -24,13 +24,22 @@ $(VENV)/.train: pyproject.toml $(VENV)/.runtime
 install: $(VENV)/.runtime
 install-train: $(VENV)/.train
 
+# Mitsuba's fast JIT variant (llvm_ad_rgb, which d435-pbr needs) wants libLLVM >= 19;
+# Debian ships it as libllvm19. Installed when possible (root with apt-get); otherwise
+# Mitsuba runs scalar_rgb and the d435-pbr tests skip, with a note here.
+llvm:
+	@ls /usr/lib/*/libLLVM-19.so* /usr/lib/*/libLLVM.so.19* >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+	    apt-get update -qq >/dev/null && apt-get install -y -qq libllvm19 >/dev/null; } || \
+	  echo "note: libLLVM 19 not found and not installable; Mitsuba uses scalar_rgb, d435-pbr tests skip"
+
 demo: $(VENV)/.runtime
 	$(BIN)/optigeo demo --out runs/demo
 
-test: $(VENV)/.train
+test: $(VENV)/.train llvm
 	$(BIN)/python -m pytest -q
 
-test-slow: $(VENV)/.train
+test-slow: $(VENV)/.train llvm
 	$(BIN)/python -m pytest -q -m slow
 
 clean:
