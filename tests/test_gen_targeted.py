@@ -38,7 +38,9 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 def _frames_on_disk(root: Path) -> list[str]:
-    return sorted(str(p.parent.relative_to(root)) for p in root.rglob("meta.json"))
+    # os.walk, not rglob: while a run is live its temporary folders vanish mid-walk
+    # (renamed into place), which rglob raises on and os.walk skips.
+    return sorted(str(Path(d).relative_to(root)) for d, _, files in os.walk(root) if "meta.json" in files)
 
 
 @pytest.fixture(scope="module")
