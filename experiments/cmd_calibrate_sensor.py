@@ -110,12 +110,12 @@ def _print_pane_returns(preset: str, pbr_cfg, size) -> None:
 
     from experiments.pane_returns import format_pane_returns, pane_returns
     from sim.camera import CameraSpec
-    from sim.sensors import ActiveStereoSensor, DepthSensor, sensor_config
+    from sim.sensors import make_sensor, sensor_config
 
     base = sensor_config(preset)
-    sensors = {preset: DepthSensor(base),
-               f"{preset} glass_surface_prob=0.04": DepthSensor(dataclasses.replace(base, glass_surface_prob=0.04)),
-               pbr_cfg.preset: ActiveStereoSensor(pbr_cfg)}
+    sensors = {preset: make_sensor(base),
+               f"{preset} glass_surface_prob=0.04": make_sensor(dataclasses.replace(base, glass_surface_prob=0.04)),
+               pbr_cfg.preset: make_sensor(pbr_cfg)}
     seeds = list(range(6))
     print(format_pane_returns(pane_returns(sensors, seeds, camera=CameraSpec(*size)), seeds))
 

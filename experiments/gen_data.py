@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.io import atomic_write_bytes, atomic_write_json, ensure_writable_dir
+from experiments.io import atomic_write_json, ensure_writable_dir
+from optigeo.frames import write_index
 
 ROBOT_VIEW_WORLDS = ("glass_door", "glass_partition", "glass_obstacles", "indoor_random")
 DEFAULT_WORLDS = ROBOT_VIEW_WORLDS + ("tabletop_glassware",)
@@ -158,7 +159,7 @@ def _jsonable(cfg: GenConfig) -> dict:
 
 def _finish(cfg: GenConfig, out: Path) -> dict:
     names = [_frame_name(i) for i in range(cfg.frames)]
-    atomic_write_bytes(out / "index.txt", ("\n".join(names) + "\n").encode())
+    write_index(out, names)
     counts: dict[str, int] = {}
     for g in range(math.ceil(cfg.frames / cfg.views_per_world)):
         name = cfg.worlds[g % len(cfg.worlds)]

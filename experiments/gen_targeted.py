@@ -24,7 +24,6 @@ finished frames and scenes and gives the same files as an uninterrupted run.
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import shutil
 from dataclasses import asdict, dataclass
@@ -33,7 +32,8 @@ from typing import Literal
 
 import numpy as np
 
-from experiments.io import atomic_write_bytes, atomic_write_json, ensure_writable_dir
+from experiments.io import atomic_write_json, ensure_writable_dir
+from optigeo.frames import write_index
 
 Subset = Literal["object", "general"]
 SUBSETS: tuple[Subset, ...] = ("object", "general")
@@ -146,15 +146,15 @@ def build_scene(cfg: TargetedConfig, subset: str, scene: int):
     raise RuntimeError(f"{subset} scene {scene}: no usable world in {WORLD_ATTEMPTS} seeds: {errors}")
 
 
+def _spp(cfg: TargetedConfig) -> int | None:
+    return cfg.spp if cfg.renderer == "mitsuba" else None
+
+
 def make_renderer(cfg: TargetedConfig, model, camera, seed: int):
     """A renderer of `cfg.renderer` for one view (its own intrinsics and seed)."""
-    if cfg.renderer == "mujoco":
-        from sim.render import MujocoRenderer
+    from experiments.render_frame import RENDERERS
 
-        return MujocoRenderer(model, camera)
-    from sim.mitsuba_render import MitsubaRenderer
-
-    return MitsubaRenderer(model, camera, spp=cfg.spp, seed=seed)
+    return RENDERERS[cfg.renderer](model, camera, _spp(cfg), seed)[0]
 
 
 ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json")
@@ -204,7 +204,7 @@ def render_scene(cfg: TargetedConfig, out: Path, subset: str, scene: int, bar=No
         meta = {"world": world.name, "seed": world.seed, "renderer": cfg.renderer, "sensor": None,
                 "label_type": "synthetic", "generator": "optigeo gen-targeted", "subset": subset,
                 "scene": scene, "view": v, "view_params": records[-1], "render_seed": seed,
-                "spp": cfg.spp if cfg.renderer == "mitsuba" else None,
+                "spp": _spp(cfg),
                 "glass_fraction": float(frame.mask("transparent").mean())}
         write_frame(out / name, frame.rgb, frame.depth, frame.K, meta, masks=frame.masks(),
                     world_xml=world.xml, T_world_cam=frame.T_world_cam)
@@ -226,13 +226,6 @@ def _scene_done(out: Path, subset: str, scene: int) -> dict | None:
     return info if all((out / r["frame"]).is_dir() for r in info["views"]) else None
 
 
-def _check_renderer(cfg: TargetedConfig) -> None:
-    if cfg.renderer == "mitsuba" and (importlib.util.find_spec("mitsuba") is None
-                                      or importlib.util.find_spec("sim.mitsuba_render") is None):
-        raise ValueError("renderer 'mitsuba' needs mitsuba and sim/mitsuba_render.py "
-                         "(pip install -e '.[pbr]'); or pass --renderer mujoco")
-
-
 def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = True) -> dict:
     """Render (or finish) the targeted set in `out`; return its dataset.json content.
 
@@ -242,7 +235,9 @@ def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = Tru
     """
     from tqdm import tqdm
 
-    _check_renderer(cfg)
+    from experiments.render_frame import check_renderer
+
+    check_renderer(cfg.renderer, _spp(cfg))
     out = ensure_writable_dir(out)
     config_path = out / "gen_config.json"
     if config_path.exists() and json.loads(config_path.read_text()) != asdict(cfg):
@@ -271,7 +266,7 @@ def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = Tru
 def _finish(cfg: TargetedConfig, out: Path, scenes: dict[str, list[dict]]) -> dict:
     """index.txt and dataset.json, counted from the scene records."""
     names = [r["frame"] for subset in cfg.subsets for info in scenes[subset] for r in info["views"]]
-    atomic_write_bytes(out / "index.txt", ("\n".join(names) + "\n").encode())
+    write_index(out, names)
     subsets = {}
     for subset in cfg.subsets:
         infos = scenes[subset]

@@ -19,14 +19,13 @@ def pane_returns(sensors: Mapping[str, object], seeds: Sequence[int], distances:
     """(sensor name, distance) -> (% of edge glass pixels, % of interior glass pixels)
     returning the glass depth, pooled over `glass_door` seeds.
 
-    `sensors` maps a name to a parametric `DepthSensor` or an `ActiveStereoSensor`.
+    `sensors` maps a name to a sensor model (`sim.sensors.make_sensor`).
     """
     import mujoco
     from scipy.ndimage import distance_transform_edt
 
     from sim.camera import CameraSpec
     from sim.render import MujocoRenderer
-    from sim.sensors import ActiveStereoSensor
     from worlds import build_world
     from worlds.optics import CLASS_INDEX
 
@@ -47,10 +46,7 @@ def pane_returns(sensors: Mapping[str, object], seeds: Sequence[int], distances:
                 edge = glass & ~interior
                 for name, sensor in sensors.items():
                     rng = np.random.default_rng([seed, int(dist * 1000), 0x9A7E])
-                    if isinstance(sensor, ActiveStereoSensor):
-                        depth = sensor.measure_scene(world.model, data, frame.T_world_cam, camera, rng)
-                    else:
-                        depth = sensor.measure(frame, rng)
+                    depth = sensor.measure_in_scene(frame, world.model, data, camera, rng)
                     on = (depth > 0) & (np.abs(depth - frame.depth) < ON_GLASS * frame.depth)
                     c = counts.setdefault((name, dist), np.zeros(4))
                     c += [(on & edge).sum(), edge.sum(), (on & interior).sum(), interior.sum()]

@@ -71,16 +71,14 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
 
     from optigeo.frames import write_frame
     from sim.camera import CameraSpec
-    from sim.sensors import PBR_PRESETS, ActiveStereoSensor, DepthSensor, pbr_config, sensor_config
+    from sim.sensors import any_sensor_config, make_sensor
     from worlds import build_world
 
     from experiments.preview import preview_png
 
     check_renderer(renderer, spp)
     camera = CameraSpec(*size)
-    pbr_sensor = sensor in PBR_PRESETS  # re-renders the IR pair: needs the scene, not the frame
-    make_config = pbr_config if pbr_sensor else sensor_config
-    cfg = make_config(sensor, **(sensor_overrides or {})) if sensor else None
+    cfg = any_sensor_config(sensor, **(sensor_overrides or {})) if sensor else None
     out = Path(out)
     ensure_writable_dir(out.parent)
     world = build_world(world_name, seed)
@@ -94,11 +92,8 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
     finally:
         backend.close()
     sensor_depth = None
-    if pbr_sensor:
-        sensor_depth = ActiveStereoSensor(cfg).measure_scene(world.model, data, frame.T_world_cam, camera,
-                                                             sensor_rng(seed, view))
-    elif cfg:
-        sensor_depth = DepthSensor(cfg).measure(frame, sensor_rng(seed, view))
+    if cfg:
+        sensor_depth = make_sensor(cfg).measure_in_scene(frame, world.model, data, camera, sensor_rng(seed, view))
     masks = frame.masks()
     meta = {
         "world": world_name,

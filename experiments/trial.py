@@ -52,10 +52,9 @@ class TrialConfig:
     def sensor_config(self):
         """The robot camera's sensor config: the preset with the overrides applied
         (a physically based preset such as d435-pbr gives an ActiveStereoConfig)."""
-        from sim.sensors import PBR_PRESETS, pbr_config, sensor_config
+        from sim.sensors import any_sensor_config
 
-        make = pbr_config if self.sensor in PBR_PRESETS else sensor_config
-        return make(self.sensor, **dict(self.sensor_overrides))
+        return any_sensor_config(self.sensor, **dict(self.sensor_overrides))
 
 
 @dataclass

@@ -161,6 +161,13 @@ def read_frame(frame_dir: str | os.PathLike) -> FrameRecord:
     return FrameRecord(d, rgb, depth, sensor, masks, meta)
 
 
+def write_index(dataset_dir: str | os.PathLike, names: list[str]) -> None:
+    """A dataset's index.txt (one frame folder, relative to the root, per line), atomically."""
+    from optigeo.atomic import atomic_write_bytes
+
+    atomic_write_bytes(Path(dataset_dir) / "index.txt", ("\n".join(names) + "\n").encode())
+
+
 def read_index(dataset_dir: str | os.PathLike) -> list[Path]:
     """Frame folders listed in a dataset's index.txt (one relative path per line)."""
     root = Path(dataset_dir)

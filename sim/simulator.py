@@ -13,7 +13,7 @@ from sim.camera import CameraSpec
 from sim.frame import Frame
 from sim.render import MujocoRenderer
 from sim.robot import CAMERA, RobotConfig, RobotState, add_robot
-from sim.sensors import ActiveStereoConfig, ActiveStereoSensor, DepthSensor, SensorConfig
+from sim.sensors import ActiveStereoConfig, SensorConfig, make_sensor
 from worlds.optics import OPTICAL_CLASSES, geom_classes
 from worlds.world import Pose2D, World
 
@@ -60,7 +60,7 @@ class Simulator:
         self.robot = RobotState(self.model, self.robot_cfg)
         self._classes = geom_classes(self.model)
         self.renderer = MujocoRenderer(self.model, self.camera, camera_name=CAMERA)
-        self.sensor = ActiveStereoSensor(sensor) if isinstance(sensor, ActiveStereoConfig) else DepthSensor(sensor)
+        self.sensor = make_sensor(sensor)
         self.rng = np.random.default_rng([seed, 0xD435])
         self.time = 0.0
         self.collision: Collision | None = None
@@ -97,10 +97,7 @@ class Simulator:
         """Render the robot camera and run the sensor model on it."""
         mujoco.mj_forward(self.model, self.data)
         frame = self.renderer.render(self.data)
-        if isinstance(self.sensor, ActiveStereoSensor):
-            depth = self.sensor.measure_scene(self.model, self.data, frame.T_world_cam, self.camera, self.rng)
-        else:
-            depth = self.sensor.measure(frame, self.rng)
+        depth = self.sensor.measure_in_scene(frame, self.model, self.data, self.camera, self.rng)
         return Observation(frame, depth, self.pose, self.time)
 
     def _first_contact(self) -> Collision | None:

@@ -6,9 +6,11 @@ physically based active stereo that re-renders the scene:
 from sim.sensors.active_stereo import ActiveStereoSensor
 from sim.sensors.active_stereo_config import PBR_PRESETS, ActiveStereoConfig, pbr_config
 from sim.sensors.config import SENSOR_KINDS, SensorConfig
+from sim.sensors.factory import any_sensor_config, make_sensor
 from sim.sensors.model import DROPOUT, FLYING, KIND_NAMES, LEAK, MIRROR_VIRTUAL, SURFACE, DepthSensor
 from sim.sensors.presets import PRESETS, sensor_config
 
 __all__ = ["SensorConfig", "SENSOR_KINDS", "PRESETS", "sensor_config", "DepthSensor", "KIND_NAMES",
            "DROPOUT", "SURFACE", "LEAK", "MIRROR_VIRTUAL", "FLYING",
-           "ActiveStereoSensor", "ActiveStereoConfig", "PBR_PRESETS", "pbr_config"]
+           "ActiveStereoSensor", "ActiveStereoConfig", "PBR_PRESETS", "pbr_config",
+           "any_sensor_config", "make_sensor"]

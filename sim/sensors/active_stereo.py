@@ -88,6 +88,10 @@ class ActiveStereoSensor:
         """IR (matching) pixels per output pixel along each axis."""
         return max(1, round(self.cfg.matching_width / width))
 
+    def measure_in_scene(self, frame, model, data, camera: CameraSpec, rng: np.random.Generator) -> np.ndarray:
+        """`measure_scene` from the frame's pose, as `DepthSensor.measure_in_scene`."""
+        return self.measure_scene(model, data, frame.T_world_cam, camera, rng)
+
     def measure_scene(self, model, data, T_world_cam: np.ndarray, camera: CameraSpec,
                       rng: np.random.Generator) -> np.ndarray:
         """Sensor depth (camera.height, camera.width) float32 m, planar z; 0.0 = no return."""
@@ -161,17 +165,11 @@ class ActiveStereoSensor:
         return out[0], out[1]
 
     def _mitsuba(self):
-        from sim.mitsuba_scene import load_mitsuba
+        from sim.mitsuba_scene import choose_variant, load_mitsuba
 
-        mi = load_mitsuba(self._variant or _default_variant())
+        mi = load_mitsuba(self._variant or choose_variant())
         if mi.variant().startswith("scalar"):
             raise ValueError(f"{self.cfg.preset} renders with a vectorised Mitsuba variant (llvm_ad_rgb needs "
                              f"libLLVM 19, e.g. DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM-19.so); "
                              f"got {mi.variant()!r}, where its Python integrator would run once per sample")
         return mi
-
-
-def _default_variant() -> str:
-    from sim.mitsuba_scene import choose_variant
-
-    return choose_variant()

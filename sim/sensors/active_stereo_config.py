@@ -9,7 +9,6 @@ and match the pair, so they need the scene, not a `Frame`: see
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -155,8 +154,4 @@ def pbr_config(preset: str, **overrides) -> ActiveStereoConfig:
     except KeyError:
         raise ValueError(f"unknown physically based sensor preset {preset!r}; expected one of "
                          f"{sorted(PBR_PRESETS)}") from None
-    unknown = sorted(set(overrides) - set(ActiveStereoConfig.field_names()))
-    if unknown:
-        raise ValueError(f"unknown ActiveStereoConfig field(s) {unknown}; valid fields: "
-                         f"{list(ActiveStereoConfig.field_names())}")
-    return dataclasses.replace(base, **overrides)
+    return base.replaced(**overrides)

@@ -9,6 +9,7 @@ random field so failures come in blobs (`blob_px`), as on real sensors.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import asdict, dataclass, fields
 from typing import Literal
 
@@ -26,6 +27,15 @@ class ConfigFields:
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+    def replaced(self, **overrides):
+        """A copy with some fields replaced (validated again); ValueError listing the
+        valid fields when one is unknown."""
+        name = type(self).__name__
+        unknown = sorted(set(overrides) - set(self.field_names()))
+        if unknown:
+            raise ValueError(f"unknown {name} field(s) {unknown}; valid fields: {list(self.field_names())}")
+        return dataclasses.replace(self, **overrides)
 
 
 @dataclass(frozen=True)

@@ -82,6 +82,11 @@ class DepthSensor:
         p_leak[silhouette] = 0.0
         return p_surf.astype(np.float32), p_leak.astype(np.float32)
 
+    def measure_in_scene(self, frame: Frame, model, data, camera, rng: np.random.Generator) -> np.ndarray:
+        """`measure(frame, rng)`; the scene arguments are for sensors that re-render it
+        (`ActiveStereoSensor`), so a caller can run either kind alike."""
+        return self.measure(frame, rng)
+
     def measure(self, frame: Frame, rng: np.random.Generator) -> np.ndarray:
         """Sensor depth (H, W) float32 metres, planar z; 0.0 = no return."""
         return self._measure(frame, rng)[0]

@@ -35,7 +35,6 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from sim.sensors.active_stereo_config import PBR_PRESETS
@@ -96,7 +95,4 @@ def sensor_config(preset: str, **overrides) -> SensorConfig:
     except KeyError:
         raise ValueError(f"unknown sensor preset {preset!r}; expected one of {sorted(PRESETS)} "
                          f"(physically based, via pbr_config: {sorted(PBR_PRESETS)})") from None
-    unknown = sorted(set(overrides) - set(SensorConfig.field_names()))
-    if unknown:
-        raise ValueError(f"unknown SensorConfig field(s) {unknown}; valid fields: {list(SensorConfig.field_names())}")
-    return dataclasses.replace(base, **overrides)
+    return base.replaced(**overrides)
