@@ -169,6 +169,11 @@ def run(args, extra_rows: Sequence[PbrTiming] = ()) -> int:
     if args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
     scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+    from worlds import WORLDS
+
+    unknown_scenes = [s for s in scenes if s not in WORLDS] or ([] if scenes else ["(none given)"])
+    if unknown_scenes:
+        raise ValueError(f"--scenes {unknown_scenes}: expected world names from {sorted(WORLDS)}")
     mi = import_mitsuba()
     wanted = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in wanted if v not in mi.variants()]

@@ -84,8 +84,8 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
     Trials run in `cfg.workers` processes, or as Ray tasks on the cluster at
     `ray_address` (same results: every trial depends only on its own seed).
     """
+    validate(cfg)  # before anything is created in `out`
     out = ensure_writable_dir(out)
-    validate(cfg)
     log_path = out / "trials.jsonl"
     done = {}
     if resume:

@@ -27,3 +27,9 @@ def test_bench_model_writes_its_rows(tmp_path, capsys):
 def test_bench_bad_input_exit_2(capsys):
     assert main(["bench", "sim", "--scenes", "glass_tunnel"]) == 2
     assert main(["bench", "model", "--models", "optigeo-xxl"]) == 2
+
+
+def test_bench_pbr_unknown_scene_exit_2(capsys):
+    assert main(["bench", "pbr", "--scenes", "glass_tunnel"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "glass_tunnel" in err

@@ -403,3 +403,13 @@ def test_tabletop_calibration_in_real_range():
     depths = [sensor.measure(f, np.random.default_rng([0, i, 0x5E45])) for i, f in enumerate(frames)]
     rows = compare(real_stats(), sim_stats(frames, depths))
     assert all(r["in_range"] for r in rows if r["sensor_stat"]), format_table(rows)
+
+
+def test_overrides_take_the_fields_number_type():
+    """CLI overrides arrive as floats: an integer field gets an int, a float field keeps a float."""
+    from sim.sensors import pbr_config
+
+    assert type(pbr_config("d435-pbr", spp=4.0).spp) is int
+    assert type(sensor_config("d435", glass_edge_prob=0).glass_edge_prob) is float
+    with pytest.raises(ValueError, match="spp"):
+        pbr_config("d435-pbr", spp=4.5)

@@ -122,3 +122,9 @@ def test_ray_cluster_gives_the_same_trials(tmp_path):
     ray_trials = json.loads((tmp_path / "ray" / "results.json").read_text())["trials"]
     local_trials = json.loads((tmp_path / "local" / "results.json").read_text())["trials"]
     assert ray_trials == local_trials
+
+
+def test_bad_input_creates_no_output_folder(tmp_path):
+    out = tmp_path / "s"
+    assert main(["study", "--out", str(out), "--sensor", "d435-pbr", "--sensor-set", "glass_edge_prob=0"]) == 2
+    assert not out.exists()

@@ -35,7 +35,20 @@ class ConfigFields:
         unknown = sorted(set(overrides) - set(self.field_names()))
         if unknown:
             raise ValueError(f"unknown {name} field(s) {unknown}; valid fields: {list(self.field_names())}")
-        return dataclasses.replace(self, **overrides)
+        return dataclasses.replace(self, **{k: _like(getattr(self, k), v) for k, v in overrides.items()})
+
+
+def _like(current, value):
+    """`value` as the field's number type where that loses nothing: CLI overrides
+    arrive as floats (`--set spp=8`) and integer fields want ints; 0 for a float field
+    is stored as 0.0."""
+    if isinstance(value, bool) or isinstance(current, bool):
+        return value
+    if isinstance(current, int) and isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(current, float) and isinstance(value, int):
+        return float(value)
+    return value
 
 
 @dataclass(frozen=True)
