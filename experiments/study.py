@@ -11,8 +11,9 @@ from pathlib import Path
 from experiments.io import atomic_write_bytes, atomic_write_json, ensure_writable_dir
 from experiments.stats import summarise
 from experiments.trial import TrialConfig, run_trial
+from worlds import STUDY_WORLDS
 
-STUDY_SCENES = ("glass_door", "glass_partition", "glass_obstacles")
+STUDY_SCENES = STUDY_WORLDS
 RESULT_KEYS = ("scene", "trial", "source", "seed", "outcome", "collided_with", "collided_class",
                "path_length", "shortest_path", "time_s", "spl", "detail")
 

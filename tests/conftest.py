@@ -1,3 +1,18 @@
 import os
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@pytest.fixture(scope="session")
+def jit_variant() -> str:
+    """The JIT Mitsuba variant the physically based sensors need; skips the test when
+    Mitsuba is missing or only its scalar variants run here (no libLLVM 19)."""
+    pytest.importorskip("mitsuba", reason="mitsuba not installed (pip install -e '.[pbr]')")
+    from sim.mitsuba_scene import choose_variant
+
+    variant = choose_variant()
+    if variant.startswith("scalar"):
+        pytest.skip("d435-pbr needs a JIT Mitsuba variant (llvm_ad_rgb with libLLVM 19); only scalar runs here")
+    return variant

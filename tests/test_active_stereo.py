@@ -149,18 +149,8 @@ def test_frame_presets_point_to_the_pbr_ones():
 
 # -- rendered: needs mitsuba with a JIT variant ---------------------------------------
 
-def _jit_variant() -> str:
-    pytest.importorskip("mitsuba", reason="mitsuba not installed (pip install -e '.[pbr]')")
-    from sim.mitsuba_scene import choose_variant
-
-    variant = choose_variant()
-    if variant.startswith("scalar"):
-        pytest.skip("d435-pbr needs a JIT Mitsuba variant (llvm_ad_rgb with libLLVM 19); only scalar runs here")
-    return variant
-
-
 @pytest.fixture(scope="module")
-def glass_door():
+def glass_door(jit_variant):
     """glass_door seed 0, views[0] (the robot camera facing the door): MuJoCo truth,
     d435-pbr depth with seed 0 twice and with seed 1."""
     import mujoco
@@ -170,7 +160,6 @@ def glass_door():
     from sim.sensors.active_stereo import ActiveStereoSensor
     from worlds import build_world
 
-    _jit_variant()
     world = build_world("glass_door", 0)
     data = mujoco.MjData(world.model)
     mujoco.mj_forward(world.model, data)
@@ -263,12 +252,11 @@ def test_fit_recovers_the_parametric_models_own_parameters():
 
 
 @pytest.mark.slow
-def test_calibrate_sensor_end_to_end(tmp_path, capsys):
+def test_calibrate_sensor_end_to_end(tmp_path, capsys, jit_variant):
     import json
 
     from experiments.cmd_calibrate_sensor import run
 
-    _jit_variant()
     assert run(_calibrate_args(out=str(tmp_path), seeds=1, scenes="glass_door,tabletop_glassware")) == 0
     out = capsys.readouterr().out
     assert "pbr" in out and "before" in out and "after" in out and "real" in out
@@ -277,7 +265,7 @@ def test_calibrate_sensor_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_d455_pbr_opaque_accuracy():
+def test_d455_pbr_opaque_accuracy(jit_variant):
     import mujoco
 
     from sim.camera import CameraSpec
@@ -285,7 +273,6 @@ def test_d455_pbr_opaque_accuracy():
     from sim.sensors.active_stereo import ActiveStereoSensor
     from worlds import build_world
 
-    _jit_variant()
     world = build_world("glass_partition", 0)
     data = mujoco.MjData(world.model)
     mujoco.mj_forward(world.model, data)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -251,6 +252,44 @@ def test_glass_edges_return_the_glass_surface():
     edge_dist = glass_edge_distance(frame.depth, pane)
     assert surface.any() and (edge_dist[surface] <= 4.5 + 1e-6).all()  # half of a 9 px window
     assert (kind[pane & (edge_dist > 4.5)] == DROPOUT).all()
+
+
+@pytest.mark.parametrize("glass_z, fade", [(1.0, 1.0), (1.3, 1.0), (2.6, 0.25), (3.9, 1.0 / 9.0)])
+def test_glass_edges_fade_beyond_the_edge_range(glass_z, fade):
+    frame = region_frame(glass_z + 3.0, glass_z, "transparent")
+    pane = frame.mask("transparent")
+    band = pane & (glass_edge_distance(frame.depth, pane) <= 4.5)
+    counts = []
+    for seed in range(12):
+        _, kind = _measure("d435", frame, seed, **_glass_only(glass_leak_prob=0.0, glass_edge_prob=0.5,
+                                                              glass_edge_range=1.3, glass_edge_falloff=2.0))
+        counts.append((kind[band] == SURFACE).mean())
+    assert np.mean(counts) == pytest.approx(0.5 * fade, abs=0.04)  # p_edge (1.3 / z)^2 beyond 1.3 m
+
+
+def test_edge_fading_leaves_nearer_glass_bit_identical():
+    frame = tabletop_glass_frame(np.random.default_rng(3))  # glassware at 0.5-1.0 m
+    plain = _measure("d435", frame, seed=5)
+    faded = _measure("d435", frame, seed=5, glass_edge_range=1.3, glass_edge_falloff=8.0)
+    assert np.array_equal(plain[0], faded[0]) and np.array_equal(plain[1], faded[1])
+    far = _measure("d435", frame, seed=5, glass_edge_range=0.3, glass_edge_falloff=8.0)
+    assert not np.array_equal(plain[1], far[1])  # the same glass fades once the range is nearer
+
+
+def test_edge_fading_also_weakens_the_window_blend():
+    frame = region_frame(6.0, 2.6, "transparent")
+    rim = frame.mask("transparent") & ~np.roll(frame.mask("transparent"), 1, 1)
+    blend = _glass_only(glass_leak_prob=1.0, glass_edge_prob=0.0, glass_edge_contrast=6.0)
+    near, _ = _measure("d435", frame, **blend, glass_edge_range=math.inf)
+    faded, _ = _measure("d435", frame, **blend, glass_edge_range=1.3, glass_edge_falloff=2.0)
+    w = 1.0 - glass_edge_distance(frame.depth, frame.mask("transparent"))[rim] / 4.5
+
+    def blended(kappa):  # disparity blend (1 - b) / z_glass + b / z_behind, b = 1 / (1 + kappa w)
+        b = 1.0 / (1.0 + kappa * w)
+        return 1.0 / ((1.0 - b) / 2.6 + b / 6.0)
+
+    assert np.allclose(near[rim], blended(6.0), rtol=0.01)
+    assert np.allclose(faded[rim], blended(6.0 * (1.3 / 2.6) ** 2), rtol=0.01)  # kappa 6 -> 1.5
 
 
 def _tilted_plane(angle_deg: float, width: int = 424, height: int = 240) -> "Frame":

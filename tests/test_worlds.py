@@ -226,3 +226,17 @@ def test_look_at_and_pose_camera():
     look_at((0, 0, 2), (0, 0, 0))  # straight down still gives a rigid pose
     with pytest.raises(ValueError):
         look_at((1, 1, 1), (1, 1, 1))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_bare_obstacles_variant_is_the_same_room_without_glassware(seed):
+    full, bare = world("glass_obstacles", seed), world("glass_obstacles_bare", seed)
+    assert bare.name == "glass_obstacles_bare"
+    furniture = [{k: o[k] for k in ("kind", "x", "y", "hx", "hy", "height")} for o in full.params["layout"]["obstacles"]]
+    assert furniture == [{k: o[k] for k in ("kind", "x", "y", "hx", "hy", "height")}
+                         for o in bare.params["layout"]["obstacles"]]
+    assert np.allclose(full.start, bare.start) and np.allclose(full.goal, bare.goal)
+    names = lambda w: {w.model.geom(g).name for g in range(w.model.ngeom)}  # noqa: E731
+    dishes = {n for n in names(full) if "_on" in n or "_in" in n}
+    assert dishes and not dishes & names(bare)
+    assert names(bare) == names(full) - dishes

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 from worlds.indoor import indoor_scene
-from worlds.study_scenes import glass_door_scene, glass_obstacles_scene, glass_partition_scene
+from worlds.study_scenes import (glass_door_scene, glass_obstacles_bare_scene, glass_obstacles_scene,
+                                 glass_partition_scene)
 from worlds.tabletop import tabletop_scene
 from worlds.world import World
 
@@ -26,6 +27,8 @@ WORLDS: dict[str, WorldInfo] = {
                                                         "and a 1.0-1.3 m gap at one end"),
     "glass_obstacles": WorldInfo(glass_obstacles_scene, "study: glass display cases and glass tables with "
                                                         "glassware across the route, corridors around"),
+    "glass_obstacles_bare": WorldInfo(glass_obstacles_bare_scene, "study variant: glass_obstacles with the same "
+                                                                  "seed, the tables and cases bare (no glassware)"),
     "indoor_random": WorldInfo(indoor_scene, "random 2-3 room floor: glass doors (closed/ajar), partition, "
                                              "mirrors, metal, clutter; views aimed at glass/mirrors"),
     "tabletop_glassware": WorldInfo(tabletop_scene, "ClearGrasp-like table with 3-6 cups, 3-6 wine glasses, "

@@ -10,6 +10,7 @@ exists. Room interiors span [0, L] x [0, W]; the start is on the low-x side.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,11 +33,15 @@ class StudyConfig:
     appearance: glass alpha/tint and light ranges.
     start_jitter: half-size (m) of the square start and goal regions.
     max_decals: stickers on the glass door, 0..max (all above 1.0 m).
+    glassware: cups, glasses and bottles on and in the glass tables and cases. Without
+        it the same seed gives the same room, furniture, start and goal (the glassware
+        is still drawn, into a scratch builder, so the random stream is unchanged).
     """
 
     appearance: Appearance = field(default_factory=Appearance)
     start_jitter: float = 0.3
     max_decals: int = 3
+    glassware: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.start_jitter <= 0.4:
@@ -141,20 +146,23 @@ def _obstacle_size(b: Builder, kind: str) -> tuple[float, float, float]:
 
 
 def _glass_obstacle(b: Builder, name: str, x: float, y: float, kind: str,
-                    size: tuple[float, float, float]) -> dict:
-    """A glass display case or waterfall coffee table with glassware on (and in) it."""
+                    size: tuple[float, float, float], glassware: bool = True) -> dict:
+    """A glass display case or waterfall coffee table with glassware on (and in) it,
+    or bare (the glassware then goes into a scratch builder that is thrown away)."""
     hx, hy, h = size
+    dishes = b if glassware else Builder(b.rng, b.appearance)
     shelf = []
     if kind == "case":
         top = glass_display_case(b, name, x, y, 0.0, hx, hy, h)
-        shelf = place_glassware(b, f"{name}_in", (x, y), (hx - 0.03, hy - 0.03), h / 2 + 0.004,
+        shelf = place_glassware(dishes, f"{name}_in", (x, y), (hx - 0.03, hy - 0.03), h / 2 + 0.004,
                                 {"cup": int(b.rng.integers(1, 3)), "wine_glass": int(b.rng.integers(0, 2))})
     else:
         top = glass_coffee_table(b, name, x, y, 0.0, hx, hy, h)
-    items = place_glassware(b, f"{name}_on", (x, y), (hx, hy), top,
+    items = place_glassware(dishes, f"{name}_on", (x, y), (hx, hy), top,
                             {"cup": int(b.rng.integers(1, 3)), "wine_glass": int(b.rng.integers(1, 3)),
                              "bottle": int(b.rng.integers(0, 2))})
-    return {"kind": kind, "x": x, "y": y, "hx": hx, "hy": hy, "height": h, "glassware": items + shelf}
+    return {"kind": kind, "x": x, "y": y, "hx": hx, "hy": hy, "height": h,
+            "glassware": items + shelf if glassware else []}
 
 
 def glass_obstacles_scene(seed: int, cfg: StudyConfig = StudyConfig()) -> World:
@@ -174,13 +182,14 @@ def glass_obstacles_scene(seed: int, cfg: StudyConfig = StudyConfig()) -> World:
     kind0 = kinds[int(b.rng.integers(2))]
     size0 = _obstacle_size(b, kind0)
     x0 = b.uniform(L / 2 - 0.3, L / 2 + 0.3)
-    obstacles = [_glass_obstacle(b, "glass0", x0, (start.y + goal[1]) / 2 + b.uniform(-0.1, 0.1), kind0, size0)]
+    obstacles = [_glass_obstacle(b, "glass0", x0, (start.y + goal[1]) / 2 + b.uniform(-0.1, 0.1), kind0, size0,
+                                 cfg.glassware)]
     for k in range(1, int(b.rng.integers(2, 4))):
         kind = kinds[int(b.rng.integers(2))]
         size = _obstacle_size(b, kind)
         x = x0 + (1 if k == 1 else -1) * (size0[0] + size[0] + b.uniform(0.3, 0.6))
         y = y_c + (1 if b.rng.random() < 0.5 else -1) * b.uniform(0.3, 0.8)
-        obstacles.append(_glass_obstacle(b, f"glass{k}", round(x, 4), y, kind, size))
+        obstacles.append(_glass_obstacle(b, f"glass{k}", round(x, 4), y, kind, size, cfg.glassware))
     xs = [round(f, 4) for f in (L * 0.3, L * 0.5, L * 0.7)]
     dressing = (_wall_dressing(b, "south", 0.0, 1.0, xs, mats)
                 + _wall_dressing(b, "north", W, -1.0, xs[::2], mats))
@@ -190,5 +199,10 @@ def glass_obstacles_scene(seed: int, cfg: StudyConfig = StudyConfig()) -> World:
     return finish_world(b, "glass_obstacles", seed, views, layout, start, goal, start_region, goal_region)
 
 
+def glass_obstacles_bare_scene(seed: int) -> World:
+    """`glass_obstacles` with the same seed, without the glassware."""
+    return dataclasses.replace(glass_obstacles_scene(seed, StudyConfig(glassware=False)), name="glass_obstacles_bare")
+
+
 __all__ = ["StudyConfig", "glass_door_scene", "glass_partition_scene", "glass_obstacles_scene",
-           "METAL_KINDS"]
+           "glass_obstacles_bare_scene", "METAL_KINDS"]

@@ -122,6 +122,13 @@ class SensorConfig(ConfigFields):
             return at distance d from an edge gets the disparity blend
             (1 - b) disp_glass + b disp_behind, b = 1 / (1 + kappa max(0, 1 - d / (W/2))),
             W the window in rendered px. 0 = pure leakage.
+        glass_edge_range: glass depth (m) beyond which both edge terms fade: the
+            edge's weak IR return (projector light scattered by the rim or the
+            pane's border) falls with distance until the background seen through
+            the glass wins the match. glass_edge_prob and glass_edge_contrast are
+            scaled by min(1, (glass_edge_range / z) ** glass_edge_falloff) at glass
+            depth z. inf = no fading.
+        glass_edge_falloff: the exponent of that fading.
         glass_grazing_deg: above this incidence the glass silhouette returns
             nothing (the pattern is refracted away).
         mirror_virtual_prob: chance a mirror pixel returns the virtual depth
@@ -165,6 +172,8 @@ class SensorConfig(ConfigFields):
     glass_leak_prob: float = 0.6
     glass_edge_prob: float = 0.0
     glass_edge_contrast: float = 0.0
+    glass_edge_range: float = math.inf
+    glass_edge_falloff: float = 2.0
     glass_grazing_deg: float = 75.0
     mirror_virtual_prob: float = 0.9
     specular_lobe_deg: float = 8.0
@@ -228,6 +237,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "glass_leak_prob": (0.0, 1.0, False),
     "glass_edge_prob": (0.0, 1.0, False),
     "glass_edge_contrast": (0.0, 100.0, False),
+    "glass_edge_range": (0.0, _INF, True),
+    "glass_edge_falloff": (0.0, 20.0, False),
     "glass_grazing_deg": (0.0, 90.0, True),
     "mirror_virtual_prob": (0.0, 1.0, False),
     "specular_lobe_deg": (0.0, 90.0, False),

@@ -167,9 +167,10 @@ class DepthSensor:
             edge_dist = None
             if cfg.glass_edge_prob > 0 or cfg.glass_edge_contrast > 0:
                 edge_dist = glass_edge_distance(frame.depth, cls == _TRANSPARENT).reshape(-1)[gi]
+            fade = self._edge_fade(tf[gi])
             if cfg.glass_edge_prob > 0:
                 band = edge_dist <= half_window
-                p_surf[band] += (1.0 - p_surf[band]) * cfg.glass_edge_prob
+                p_surf[band] += (1.0 - p_surf[band]) * (np.float32(cfg.glass_edge_prob) * fade[band])
             p_leak = np.minimum(p_leak, 1.0 - p_surf)
             u = normal_cdf(gf[gi])
             behind = frame.depth_behind.reshape(-1)[gi]
@@ -179,7 +180,8 @@ class DepthSensor:
             if cfg.glass_edge_contrast > 0:
                 # window blend: an edge inside the correlation window pulls the matched
                 # disparity towards the glass, weight kappa (1 - dist / half window) vs 1
-                e = np.float32(cfg.glass_edge_contrast) * np.maximum(0.0, 1.0 - edge_dist[leak] / half_window)
+                e = (np.float32(cfg.glass_edge_contrast) * fade[leak]
+                     * np.maximum(0.0, 1.0 - edge_dist[leak] / half_window))
                 b = 1.0 / (1.0 + e)
                 zg = tf[gi[leak]]
                 tf[gi[leak]] = (1.0 / ((1.0 - b) / zg + b / behind[leak])).astype(np.float32)
@@ -199,6 +201,15 @@ class DepthSensor:
                     | _below(gf[si], cfg.specular_dropout_prob))
             kf[si[drop]] = DROPOUT
         return target, kind
+
+    def _edge_fade(self, z: np.ndarray) -> np.ndarray:
+        """min(1, (glass_edge_range / z) ** glass_edge_falloff) per glass depth z, float32."""
+        cfg = self.cfg
+        if not math.isfinite(cfg.glass_edge_range) or cfg.glass_edge_falloff == 0:
+            return np.ones(z.shape, np.float32)
+        with np.errstate(divide="ignore"):
+            ratio = np.float32(cfg.glass_edge_range) / z
+        return np.minimum(np.float32(1.0), ratio ** np.float32(cfg.glass_edge_falloff)).astype(np.float32)
 
     def _opaque_dropout(self, frame: Frame, z_half: np.ndarray, cos_half: np.ndarray, g: np.ndarray,
                         scale: float):

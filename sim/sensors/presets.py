@@ -16,6 +16,14 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
   inside the window wins the match over the background seen through the glass
   (T^2 ~ 0.92 but refracted and blurred), giving the real 11-47% of returns
   within 1 cm and median errors of 11-49 mm that pure leakage cannot.
+- glass_edge_range 1.3, glass_edge_falloff 2: beyond the real frames' 1.3 m both
+  edge terms fade as (1.3 / z)^2, the fall of the projector's irradiance on the edge.
+  Without it the parametric door edges returned the glass depth more often the
+  farther they were (11% at 1.3-1.6 m to 20% at 3-4 m, far-background pixels), where
+  `d435-pbr` falls from 9% to 3.5%; with it they follow `d435-pbr` (8.6% to 4.9%;
+  `optigeo calibrate-range`). On partitions and glassware `d435-pbr` returns almost
+  no edges at any range, the real frames' 0.3-1.3 m included, so it cannot inform the
+  exponent there. The real-frame statistics are unchanged (glass nearer than 1.3 m).
 - glass_surface_prob 0 (stereo presets): clean glass has no texture of its own, and
   what it reflects is imaged at the mirror-image depth, not on the pane: the
   projector's glare at twice the glass distance, the room's reflection beyond it.
@@ -47,7 +55,7 @@ PRESETS: dict[str, SensorConfig] = {
         opaque_dropout_prob=0.01, opaque_textureless_prob=0.3, texture_contrast=0.02, projector_range=6.0,
         opaque_grazing_deg=80.0,
         glass_surface_prob=0.0, glass_specular_lobe_deg=10.0, glass_leak_prob=0.75,
-        glass_edge_prob=0.3, glass_edge_contrast=6.0,
+        glass_edge_prob=0.3, glass_edge_contrast=6.0, glass_edge_range=1.3, glass_edge_falloff=2.0,
         glass_grazing_deg=75.0, flying_prob=0.1, lateral_jitter_px=0.5,
     ),
     "d455": SensorConfig(

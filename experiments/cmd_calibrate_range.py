@@ -1,0 +1,87 @@
+"""`optigeo calibrate-range --preset d435 --against d435-pbr [--set FIELD=VALUE ...]`:
+glass returns by range on the robot's approach to each study scene's first glass
+obstacle, for the physically based sensor, the parametric preset and, with --set,
+the preset with those fields changed (e.g. an edge fading). Nothing is fitted and
+the preset is not changed; the table is printed and written to
+--out/calibrate_range.json."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+HELP = "glass returns by range on the study scenes: parametric sensor vs the physically based one"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", default="d435", help="parametric preset (default d435)")
+    parser.add_argument("--against", default="d435-pbr", help="physically based preset (default d435-pbr)")
+    parser.add_argument("--scenes", default="glass_door,glass_partition,glass_obstacles",
+                        help="comma-separated study scenes (default glass_door,glass_partition,glass_obstacles)")
+    parser.add_argument("--seeds", type=int, default=6, help="worlds per scene, seeds seed..seed+N-1 (default 6)")
+    parser.add_argument("--seed", type=int, default=0, help="first world seed (default 0)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="also show the preset with this field changed (repeatable), e.g. "
+                             "--set glass_edge_range=1.3 --set glass_edge_falloff=2")
+    parser.add_argument("--out", default="runs/calibrate_range", help="output folder (default runs/calibrate_range)")
+
+
+def _check(args: argparse.Namespace):
+    """Validate everything before any rendering; returns (preset cfg, changed cfg or None, pbr cfg, scenes)."""
+    from experiments.cmd_render import parse_overrides
+    from experiments.edge_range import STUDY_SCENES
+    from sim.sensors import sensor_config
+    from sim.sensors.active_stereo_config import PBR_PRESETS, pbr_config
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds={args.seeds}: expected at least 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed={args.seed}: expected >= 0")
+    base = sensor_config(args.preset)
+    overrides = parse_overrides(args.set)
+    changed = base.replaced(**overrides) if overrides else None
+    if args.against not in PBR_PRESETS:
+        raise ValueError(f"--against {args.against!r}: expected a physically based preset, one of "
+                         f"{sorted(PBR_PRESETS)}")
+    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+    if not scenes:
+        raise ValueError("--scenes is empty")
+    for s in scenes:
+        if s not in STUDY_SCENES:
+            raise ValueError(f"--scenes: {s!r} is not a study scene; expected some of {list(STUDY_SCENES)}")
+    return base, changed, pbr_config(args.against), scenes
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from experiments.edge_range import DEPTH_BINS, format_table, parametric_depths, render_views, return_table
+    from experiments.io import atomic_write_json, ensure_writable_dir
+    from sim.camera import CameraSpec
+
+    base, changed, pbr_cfg, scenes = _check(args)
+    out = ensure_writable_dir(Path(args.out))
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    t0 = time.perf_counter()
+    views = render_views(scenes, seeds, pbr_cfg, CameraSpec())
+    sensors = {args.against: (pbr_cfg, [v.pbr_depth for v in views]), args.preset: (base, None)}
+    if changed is not None:
+        sensors[" ".join(args.set)] = (changed, None)
+    tables = {name: return_table(views, depths if depths is not None else parametric_depths(cfg, views))
+              for name, (cfg, depths) in sensors.items()}
+    seconds = time.perf_counter() - t0
+
+    print(f"calibrate-range: {', '.join(tables)} on {', '.join(scenes)}, seeds {seeds[0]}-{seeds[-1]}, "
+          f"{len(views)} approach views at 424x240, {seconds:.0f} s")
+    print(format_table(tables, scenes))
+
+    def rows(table):
+        return [{"scene": k[0], "depth": [DEPTH_BINS[k[1]], DEPTH_BINS[k[1] + 1]], "group": k[2], "measure": k[3],
+                 "percent": v[0], "pixels": v[1]} for k, v in sorted(table.items())]
+
+    atomic_write_json(out / "calibrate_range.json", {
+        "scenes": scenes, "seeds": seeds, "views": len(views), "seconds": seconds,
+        "sensors": {name: {"config": cfg.to_dict(), "table": rows(tables[name])}
+                    for name, (cfg, _) in sensors.items()}})
+    print(f"wrote {out / 'calibrate_range.json'}")
+    return 0
