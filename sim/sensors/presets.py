@@ -20,7 +20,7 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
   edge terms fade as (1.3 / z)^2, the fall of the projector's irradiance on the edge.
   Without it the parametric door edges returned the glass depth more often the
   farther they were (11% at 1.3-1.6 m to 20% at 3-4 m, far-background pixels), where
-  `d435-pbr` falls from 9% to 3.5%; with it they follow `d435-pbr` (8.6% to 4.9%;
+  `d435-pbr` falls from 9% to 3.5%; with it they follow `d435-pbr` (8.6-3.8%;
   `optigeo calibrate-range`). On partitions and glassware `d435-pbr` returns almost
   no edges at any range, the real frames' 0.3-1.3 m included, so it cannot inform the
   exponent there. The real-frame statistics are unchanged (glass nearer than 1.3 m).
