@@ -31,6 +31,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "calibrate-real": "experiments.cmd_calibrate_real",
     "calibrate-sensor": "experiments.cmd_calibrate_sensor",
     "calibrate-range": "experiments.cmd_calibrate_range",
+    "calibrate-pbr": "experiments.cmd_calibrate_pbr",
     "train": "experiments.cmd_train",
     "export": "experiments.cmd_export",
     "eval": "experiments.cmd_eval",

@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="also show the preset with this field changed (repeatable), e.g. "
                              "--set glass_edge_range=1.3 --set glass_edge_falloff=2")
+    parser.add_argument("--against-set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="change a field of the physically based preset (repeatable), e.g. "
+                             "--against-set glass_scatter=0.05")
     parser.add_argument("--out", default="runs/calibrate_range", help="output folder (default runs/calibrate_range)")
 
 
@@ -49,7 +52,7 @@ def _check(args: argparse.Namespace):
     for s in scenes:
         if s not in STUDY_SCENES:
             raise ValueError(f"--scenes: {s!r} is not a study scene; expected some of {list(STUDY_SCENES)}")
-    return base, changed, pbr_config(args.against), scenes
+    return base, changed, pbr_config(args.against, **parse_overrides(args.against_set)), scenes
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seed, args.seed + args.seeds))
     t0 = time.perf_counter()
     views = render_views(scenes, seeds, pbr_cfg, CameraSpec())
-    sensors = {args.against: (pbr_cfg, [v.pbr_depth for v in views]), args.preset: (base, None)}
+    pbr_name = " ".join([args.against] + args.against_set)
+    sensors = {pbr_name: (pbr_cfg, [v.pbr_depth for v in views]), args.preset: (base, None)}
     if changed is not None:
         sensors[" ".join(args.set)] = (changed, None)
     tables = {name: return_table(views, depths if depths is not None else parametric_depths(cfg, views))

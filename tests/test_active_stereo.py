@@ -286,3 +286,87 @@ def test_d455_pbr_opaque_accuracy(jit_variant):
         opaque = frame.mask("opaque") & (frame.depth >= 0.6) & (frame.depth <= 4.0) & (depth > 0)
     absrel = np.abs(depth[opaque] - frame.depth[opaque]) / frame.depth[opaque]
     assert opaque.sum() > 1000 and np.median(absrel) <= 0.03
+
+
+def test_glass_scatter_puts_the_pattern_on_the_glass(jit_variant):
+    """Dust on glass: the IR image brightens on the glass door, hardly anywhere else."""
+    import mujoco
+
+    from sim.camera import CameraSpec
+    from sim.render import MujocoRenderer
+    from sim.sensors.active_stereo import ActiveStereoSensor
+    from worlds import build_world
+    from worlds.optics import CLASS_INDEX
+
+    world = build_world("glass_door", 0)
+    data = mujoco.MjData(world.model)
+    mujoco.mj_forward(world.model, data)
+    camera = CameraSpec(212, 120)
+    T = world.views[0].copy()
+    T[0, 3] = world.params["layout"]["divider_x"] - 1.2
+    renderer = MujocoRenderer(world.model, camera)
+    glass = renderer.render(data, T).classes == CLASS_INDEX["transparent"]
+    renderer.close()
+    images = {s: ActiveStereoSensor(pbr_config("d435-pbr", glass_scatter=s)).render_ir(
+        world.model, data, T, camera.K, camera.width, camera.height, seed=1)[0] for s in (0.0, 0.1)}
+    clean, dusty = images[0.0], images[0.1]
+    assert glass.mean() > 0.2
+    assert dusty[glass].mean() > 3.0 * clean[glass].mean()
+    assert dusty[~glass].mean() == pytest.approx(clean[~glass].mean(), rel=0.01)
+    with pytest.raises(ValueError, match="glass_scatter=0.9 outside"):
+        pbr_config("d435-pbr", glass_scatter=0.9)
+
+
+# -- calibrate-pbr --------------------------------------------------------------------
+
+def _pbr_args(**kw) -> argparse.Namespace:
+    from experiments.cmd_calibrate_pbr import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--sweep", "glass_scatter=0,0.05"])
+    for k, v in kw.items():
+        setattr(args, k, v)
+    return args
+
+
+def test_parse_sweep():
+    from experiments.cmd_calibrate_pbr import parse_sweep
+
+    assert parse_sweep("glass_scatter=0,0.05") == ("glass_scatter", [0.0, 0.05])
+    for bad in ("glass_scatter", "glass_scatter=", "=0.1", "glass_scatter=a,b"):
+        with pytest.raises(ValueError, match="--sweep"):
+            parse_sweep(bad)
+
+
+@pytest.mark.parametrize("kw,needle", [({"preset": "d435"}, "--preset 'd435'"),
+                                       ({"sweep": "glass_scater=0.1"}, "unknown ActiveStereoConfig field"),
+                                       ({"sweep": "glass_scatter=0.1,0.9"}, "glass_scatter=0.9 outside"),
+                                       ({"seeds": 0}, "--seeds=0")])
+def test_calibrate_pbr_bad_input_writes_nothing(kw, needle, tmp_path):
+    from experiments.cmd_calibrate_pbr import run
+
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=needle):
+        run(_pbr_args(out=str(out), **kw))
+    assert not out.exists()
+
+
+def test_calibrate_pbr_cli_exit_code(tmp_path, capsys):
+    from experiments.cli import main
+
+    assert main(["calibrate-pbr", "--sweep", "spp=0", "--out", str(tmp_path / "o")]) == 2
+    assert "spp=0" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibrate_pbr_end_to_end(tmp_path, capsys, jit_variant):
+    import json
+
+    from experiments.cmd_calibrate_pbr import run
+
+    assert run(_pbr_args(out=str(tmp_path), seeds=1)) == 0
+    out = capsys.readouterr().out
+    assert "nearest the real frames: glass_scatter=" in out and "real mean" in out
+    saved = json.loads((tmp_path / "calibrate_pbr.json").read_text())
+    assert [r["value"] for r in saved["rows"]] == [0.0, 0.05] and saved["best"] in (0.0, 0.05)

@@ -71,4 +71,5 @@ def test_worlds_lists_one_line_each(capsys):
     assert main(["worlds"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     names = [line.split()[0] for line in lines]
-    assert names == ["glass_door", "glass_partition", "glass_obstacles", "indoor_random", "tabletop_glassware"]
+    assert names == ["glass_door", "glass_partition", "glass_obstacles", "glass_obstacles_bare", "indoor_random",
+                     "tabletop_glassware"]

@@ -64,7 +64,8 @@ def _args(**kw) -> argparse.Namespace:
                                        ({"seeds": 0}, "--seeds=0"),
                                        ({"against": "d435"}, "--against 'd435'"),
                                        ({"set": ["glass_edge_falloff=-1"]}, "glass_edge_falloff=-1.0 outside"),
-                                       ({"set": ["glass_edge_rang=2"]}, "unknown SensorConfig field")])
+                                       ({"set": ["glass_edge_rang=2"]}, "unknown SensorConfig field"),
+                                       ({"against_set": ["glass_scater=0.1"]}, "unknown ActiveStereoConfig field")])
 def test_calibrate_range_bad_input_writes_nothing(kw, needle, tmp_path):
     from experiments.cmd_calibrate_range import run
 

@@ -40,6 +40,10 @@ class ActiveStereoConfig(ConfigFields):
         projector_hfov_deg, projector_vfov_deg: field of the projected pattern.
         ambient: uniform, unshadowed ambient IR irradiance (room light; no pattern),
             relative to the projector's mean irradiance at 1 m.
+        glass_scatter: the diffuse albedo of glass surfaces (dust, smudges, fine
+            scratches): each glass interface a camera path meets scatters this share of
+            the projector's irradiance there back as a Lambertian reflector, so a faint
+            copy of the dot pattern sits on the glass itself. 0 = perfectly clean glass.
         ir_albedo_min, ir_albedo_max: the NIR albedo of opaque surfaces, mapped linearly
             from their visible luminance 0..1 (paints, wood and fabric reflect 0.3-0.9
             in NIR and vary less than in the visible).
@@ -70,6 +74,7 @@ class ActiveStereoConfig(ConfigFields):
     projector_hfov_deg: float = 90.0
     projector_vfov_deg: float = 63.0
     ambient: float = 0.02
+    glass_scatter: float = 0.0
     ir_albedo_min: float = 0.35
     ir_albedo_max: float = 0.8
     exposure_percentile: float = 99.0
@@ -120,6 +125,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "projector_hfov_deg": (1.0, 170.0, False),
     "projector_vfov_deg": (1.0, 170.0, False),
     "ambient": (0.0, 100.0, False),
+    "glass_scatter": (0.0, 0.5, False),
     "ir_albedo_min": (0.0, 1.0, False),
     "ir_albedo_max": (0.0, 1.0, False),
     "exposure_percentile": (50.0, 100.0, False),
@@ -133,6 +139,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "refine_iters": (0, 20, True),
     "depth_unit": (0.0, 1.0, False),
 }
+
 
 PBR_PRESETS: dict[str, ActiveStereoConfig] = {
     # D435: 50 mm baseline, min-Z 0.28 m; matched at its 848x480 depth mode

@@ -7,7 +7,10 @@ emitter: one deterministic sample) plus a uniform, unshadowed ambient irradiance
 (`ambient`: weak room IR, which carries no pattern), then stop. Shadow rays pass
 glass on a straight line, attenuated by each interface's Fresnel transmission
 1 - F(cos, 1.5) (thin sheets: their own null transmission), up to
-`shadow_layers` interfaces; anything else blocks them.
+`shadow_layers` interfaces; anything else blocks them. With `glass_scatter` > 0
+each glass interface on the camera path also reflects that share of the
+projector's direct light diffusely (dust and smudges: the pattern on the glass
+itself), and passes on the rest.
 
 Why not `path`/`volpath`: a point projector seen through refracting glass is a
 caustic (light -> glass -> wall -> glass -> camera) that unidirectional path
@@ -45,6 +48,7 @@ def register() -> str:
             self.max_depth = int(props.get("max_depth", 8))
             self.shadow_layers = int(props.get("shadow_layers", 6))
             self.ambient = float(props.get("ambient", 0.0))  # irradiance of the ambient IR
+            self.glass_scatter = float(props.get("glass_scatter", 0.0))  # diffuse albedo of glass
 
         @dr.syntax
         def _transmittance(self, scene, si, target, active):
@@ -93,6 +97,19 @@ def register() -> str:
                 # ambient IR: unshadowed uniform irradiance on the first diffuse surface
                 result += dr.select(gather, throughput * bsdf.eval_diffuse_reflectance(si, gather)
                                     * (self.ambient / dr.pi), 0.0)
+                if self.glass_scatter > 0:
+                    # dust on a glass interface: a Lambertian share of the projector's light
+                    # dielectrics transmit by DeltaTransmission, thin sheets by Null
+                    passes = (mi.has_flag(bsdf.flags(), mi.BSDFFlags.DeltaTransmission)
+                              | mi.has_flag(bsdf.flags(), mi.BSDFFlags.Null))
+                    glass = active & ~gather & passes
+                    ds_g, weight_g = scene.sample_emitter_direction(si, sampler.next_2d(glass), False, glass)
+                    lit_g = glass & (ds_g.pdf > 0)
+                    cos_g = dr.abs(dr.dot(si.n, ds_g.d))
+                    t_g = self._transmittance(scene, si, ds_g.p, lit_g)
+                    result += dr.select(lit_g, throughput * weight_g * t_g * (self.glass_scatter / dr.pi) * cos_g,
+                                        0.0)
+                    throughput *= dr.select(glass, 1.0 - self.glass_scatter, 1.0)
                 active &= ~gather
                 bs, w = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
                 throughput *= w

@@ -103,7 +103,8 @@ def ir_scene(model, data, cfg, T_left: np.ndarray, T_right: np.ndarray, K: np.nd
     projector = projector_dict(cfg.baseline, cfg.projector_hfov_deg, T_left, pattern, power)
     # ambient: `cfg.ambient` x the projector's mean irradiance at 1 m (pi * power * mean texel)
     ambient = cfg.ambient * math.pi * power * float(pattern.mean())
-    scene["integrator"] = {"type": register(), "max_depth": cfg.max_bounces, "ambient": ambient}
+    scene["integrator"] = {"type": register(), "max_depth": cfg.max_bounces, "ambient": ambient,
+                           "glass_scatter": cfg.glass_scatter}
     scene["sensor"] = ir_sensor(T_left, K, width, height, cfg.spp)
     scene["sensor_right"] = ir_sensor(T_right, K, width, height, cfg.spp)
     scene["ir_projector"] = projector
