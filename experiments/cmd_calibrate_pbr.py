@@ -36,14 +36,11 @@ def parse_sweep(text: str) -> tuple[str, list[float]]:
 
 def _check(args: argparse.Namespace):
     """Validate everything before any rendering; returns (field, configs per value)."""
-    from sim.sensors.active_stereo_config import PBR_PRESETS, pbr_config
+    from experiments.calibrate_args import pbr_preset_name, seed_list
+    from sim.sensors.active_stereo_config import pbr_config
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds={args.seeds}: expected at least 1")
-    if args.seed < 0:
-        raise ValueError(f"--seed={args.seed}: expected >= 0")
-    if args.preset not in PBR_PRESETS:
-        raise ValueError(f"--preset {args.preset!r}: expected a physically based preset, one of {sorted(PBR_PRESETS)}")
+    seed_list(args)
+    pbr_preset_name(args.preset, "--preset")
     field, values = parse_sweep(args.sweep)
     return field, [pbr_config(args.preset, **{field: v}) for v in values]
 

@@ -31,28 +31,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _check(args: argparse.Namespace):
     """Validate everything before any rendering; returns (preset cfg, changed cfg or None, pbr cfg, scenes)."""
+    from experiments.calibrate_args import pbr_preset_name, scene_list, seed_list
     from experiments.cmd_render import parse_overrides
     from experiments.edge_range import STUDY_SCENES
     from sim.sensors import sensor_config
-    from sim.sensors.active_stereo_config import PBR_PRESETS, pbr_config
+    from sim.sensors.active_stereo_config import pbr_config
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds={args.seeds}: expected at least 1")
-    if args.seed < 0:
-        raise ValueError(f"--seed={args.seed}: expected >= 0")
+    seed_list(args)
     base = sensor_config(args.preset)
     overrides = parse_overrides(args.set)
     changed = base.replaced(**overrides) if overrides else None
-    if args.against not in PBR_PRESETS:
-        raise ValueError(f"--against {args.against!r}: expected a physically based preset, one of "
-                         f"{sorted(PBR_PRESETS)}")
-    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
-    if not scenes:
-        raise ValueError("--scenes is empty")
-    for s in scenes:
-        if s not in STUDY_SCENES:
-            raise ValueError(f"--scenes: {s!r} is not a study scene; expected some of {list(STUDY_SCENES)}")
-    return base, changed, pbr_config(args.against, **parse_overrides(args.against_set)), scenes
+    pbr = pbr_config(pbr_preset_name(args.against, "--against"), **parse_overrides(args.against_set))
+    return base, changed, pbr, scene_list(args.scenes, STUDY_SCENES, "{s} is not a study scene")
 
 
 def run(args: argparse.Namespace) -> int:

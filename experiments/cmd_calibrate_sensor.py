@@ -29,30 +29,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _check(args: argparse.Namespace):
     """Validate everything before any rendering; returns (base cfg, pbr cfg, scenes, size)."""
+    from experiments.calibrate_args import pbr_preset_name, scene_list, seed_list
     from sim.camera import CameraSpec, parse_size
     from sim.sensors import sensor_config
-    from sim.sensors.active_stereo_config import PBR_PRESETS, pbr_config
+    from sim.sensors.active_stereo_config import pbr_config
     from worlds import WORLDS
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds={args.seeds}: expected at least 1")
-    if args.seed < 0:
-        raise ValueError(f"--seed={args.seed}: expected >= 0")
+    seed_list(args)
     if args.sweeps < 1:
         raise ValueError(f"--sweeps={args.sweeps}: expected at least 1")
     base = sensor_config(args.preset)
-    if args.against not in PBR_PRESETS:
-        raise ValueError(f"--against {args.against!r}: expected a physically based preset, one of "
-                         f"{sorted(PBR_PRESETS)}")
-    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
-    if not scenes:
-        raise ValueError("--scenes is empty")
-    for s in scenes:
-        if s not in WORLDS:
-            raise ValueError(f"--scenes: unknown world {s!r}; expected some of {sorted(WORLDS)}")
+    pbr = pbr_config(pbr_preset_name(args.against, "--against"))
+    scenes = scene_list(args.scenes, WORLDS, "unknown world {s}")
     size = parse_size(args.size)
     CameraSpec(*size)
-    return base, pbr_config(args.against), scenes, size
+    return base, pbr, scenes, size
 
 
 def run(args: argparse.Namespace) -> int:

@@ -16,3 +16,21 @@ def jit_variant() -> str:
     if variant.startswith("scalar"):
         pytest.skip("d435-pbr needs a JIT Mitsuba variant (llvm_ad_rgb with libLLVM 19); only scalar runs here")
     return variant
+
+
+@pytest.fixture
+def command_args():
+    """command_args(module, argv=(), **fields): the argparse Namespace a command module's
+    parser makes of `argv`, with some fields then set directly."""
+    import argparse
+    import importlib
+
+    def make(module: str, argv=(), **fields) -> argparse.Namespace:
+        parser = argparse.ArgumentParser()
+        importlib.import_module(module).add_arguments(parser)
+        args = parser.parse_args(list(argv))
+        for k, v in fields.items():
+            setattr(args, k, v)
+        return args
+
+    return make

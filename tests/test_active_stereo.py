@@ -5,8 +5,6 @@ walls within 0.3-3 m have median AbsRel <= 3%)."""
 
 from __future__ import annotations
 
-import argparse
-
 import cv2
 import numpy as np
 import pytest
@@ -202,26 +200,15 @@ def test_d435_pbr_is_deterministic(glass_door):
 
 # -- calibrate-sensor ----------------------------------------------------------------
 
-def _calibrate_args(**kw) -> argparse.Namespace:
-    from experiments.cmd_calibrate_sensor import add_arguments
-
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args([])
-    for k, v in kw.items():
-        setattr(args, k, v)
-    return args
-
-
 @pytest.mark.parametrize("kw,needle", [({"preset": "kinect"}, "unknown sensor preset 'kinect'"),
                                        ({"against": "d435"}, "--against 'd435'.*d435-pbr"),
                                        ({"seeds": 0}, "--seeds=0"),
                                        ({"scenes": "glass_door,moon"}, "unknown world 'moon'")])
-def test_calibrate_sensor_bad_input(kw, needle, tmp_path):
+def test_calibrate_sensor_bad_input(kw, needle, tmp_path, command_args):
     from experiments.cmd_calibrate_sensor import run
 
     with pytest.raises(ValueError, match=needle):
-        run(_calibrate_args(out=str(tmp_path), **kw))
+        run(command_args("experiments.cmd_calibrate_sensor", out=str(tmp_path), **kw))
 
 
 def test_calibrate_sensor_cli_exit_code(tmp_path, capsys):
@@ -252,12 +239,13 @@ def test_fit_recovers_the_parametric_models_own_parameters():
 
 
 @pytest.mark.slow
-def test_calibrate_sensor_end_to_end(tmp_path, capsys, jit_variant):
+def test_calibrate_sensor_end_to_end(tmp_path, capsys, jit_variant, command_args):
     import json
 
     from experiments.cmd_calibrate_sensor import run
 
-    assert run(_calibrate_args(out=str(tmp_path), seeds=1, scenes="glass_door,tabletop_glassware")) == 0
+    assert run(command_args("experiments.cmd_calibrate_sensor", out=str(tmp_path), seeds=1,
+                            scenes="glass_door,tabletop_glassware")) == 0
     out = capsys.readouterr().out
     assert "pbr" in out and "before" in out and "after" in out and "real" in out
     saved = json.loads((tmp_path / "calibrate_sensor.json").read_text())
@@ -319,16 +307,7 @@ def test_glass_scatter_puts_the_pattern_on_the_glass(jit_variant):
 
 # -- calibrate-pbr --------------------------------------------------------------------
 
-def _pbr_args(**kw) -> argparse.Namespace:
-    from experiments.cmd_calibrate_pbr import add_arguments
-
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args(["--sweep", "glass_scatter=0,0.05"])
-    for k, v in kw.items():
-        setattr(args, k, v)
-    return args
-
+PBR_SWEEP = ("--sweep", "glass_scatter=0,0.05")
 
 def test_parse_sweep():
     from experiments.cmd_calibrate_pbr import parse_sweep
@@ -343,12 +322,12 @@ def test_parse_sweep():
                                        ({"sweep": "glass_scater=0.1"}, "unknown ActiveStereoConfig field"),
                                        ({"sweep": "glass_scatter=0.1,0.9"}, "glass_scatter=0.9 outside"),
                                        ({"seeds": 0}, "--seeds=0")])
-def test_calibrate_pbr_bad_input_writes_nothing(kw, needle, tmp_path):
+def test_calibrate_pbr_bad_input_writes_nothing(kw, needle, tmp_path, command_args):
     from experiments.cmd_calibrate_pbr import run
 
     out = tmp_path / "out"
     with pytest.raises(ValueError, match=needle):
-        run(_pbr_args(out=str(out), **kw))
+        run(command_args("experiments.cmd_calibrate_pbr", PBR_SWEEP, out=str(out), **kw))
     assert not out.exists()
 
 
@@ -360,12 +339,12 @@ def test_calibrate_pbr_cli_exit_code(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_calibrate_pbr_end_to_end(tmp_path, capsys, jit_variant):
+def test_calibrate_pbr_end_to_end(tmp_path, capsys, jit_variant, command_args):
     import json
 
     from experiments.cmd_calibrate_pbr import run
 
-    assert run(_pbr_args(out=str(tmp_path), seeds=1)) == 0
+    assert run(command_args("experiments.cmd_calibrate_pbr", PBR_SWEEP, out=str(tmp_path), seeds=1)) == 0
     out = capsys.readouterr().out
     assert "nearest the real frames: glass_scatter=" in out and "real mean" in out
     saved = json.loads((tmp_path / "calibrate_pbr.json").read_text())

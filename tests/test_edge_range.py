@@ -3,7 +3,6 @@ that table, bad input, and the command end to end with the physically based sens
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -49,29 +48,18 @@ def test_edge_fading_shows_in_the_range_table():
     assert "(1) d435, (2) faded" in text and "3.0-4.0" in text
 
 
-def _args(**kw) -> argparse.Namespace:
-    from experiments.cmd_calibrate_range import add_arguments
-
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args([])
-    for k, v in kw.items():
-        setattr(args, k, v)
-    return args
-
-
 @pytest.mark.parametrize("kw,needle", [({"scenes": "tabletop_glassware"}, "not a study scene"),
                                        ({"seeds": 0}, "--seeds=0"),
                                        ({"against": "d435"}, "--against 'd435'"),
                                        ({"set": ["glass_edge_falloff=-1"]}, "glass_edge_falloff=-1.0 outside"),
                                        ({"set": ["glass_edge_rang=2"]}, "unknown SensorConfig field"),
                                        ({"against_set": ["glass_scater=0.1"]}, "unknown ActiveStereoConfig field")])
-def test_calibrate_range_bad_input_writes_nothing(kw, needle, tmp_path):
+def test_calibrate_range_bad_input_writes_nothing(kw, needle, tmp_path, command_args):
     from experiments.cmd_calibrate_range import run
 
     out = tmp_path / "out"
     with pytest.raises(ValueError, match=needle):
-        run(_args(out=str(out), **kw))
+        run(command_args("experiments.cmd_calibrate_range", out=str(out), **kw))
     assert not out.exists()
 
 
@@ -82,10 +70,11 @@ def test_calibrate_range_cli_exit_code(tmp_path, capsys):
     assert "--seeds=0" in capsys.readouterr().err
 
 
-def test_calibrate_range_end_to_end(tmp_path, capsys, jit_variant):
+def test_calibrate_range_end_to_end(tmp_path, capsys, jit_variant, command_args):
     from experiments.cmd_calibrate_range import run
 
-    assert run(_args(out=str(tmp_path), seeds=1, scenes="glass_door", set=["glass_edge_range=inf"])) == 0
+    assert run(command_args("experiments.cmd_calibrate_range", out=str(tmp_path), seeds=1, scenes="glass_door",
+                            set=["glass_edge_range=inf"])) == 0
     out = capsys.readouterr().out
     assert "(1) d435-pbr, (2) d435, (3) glass_edge_range=inf" in out
     saved = json.loads((tmp_path / "calibrate_range.json").read_text())
