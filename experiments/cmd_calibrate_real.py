@@ -15,6 +15,8 @@ SOURCES = ("worlds", "synthetic")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="d435", help="sensor preset (default d435)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a field of the preset (repeatable), e.g. --set glass_edge_prob=0")
     parser.add_argument("--scenes", type=int, default=10, help="tabletop_glassware worlds to render (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="first world seed; sensor noise is seeded from it")
     parser.add_argument("--source", choices=SOURCES, default="worlds",
@@ -61,6 +63,7 @@ def synthetic_frames(n_scenes: int, seed: int) -> list:
 
 def run(args: argparse.Namespace) -> int:
     from experiments.calibration import REAL_DIR, compare, format_table, real_stats, sim_stats
+    from experiments.cmd_render import parse_overrides
     from sim.sensors import DepthSensor, sensor_config
 
     if args.scenes < 1:
@@ -68,8 +71,10 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed={args.seed}: expected >= 0")
     if args.study:
+        if args.set:
+            raise ValueError("--set applies to the tabletop comparison, not to --study")
         return run_study(args)
-    sensor = DepthSensor(sensor_config(args.preset))
+    sensor = DepthSensor(sensor_config(args.preset, **parse_overrides(args.set)))
     real = real_stats(args.real_dir or REAL_DIR)
     frames = (world_frames if args.source == "worlds" else synthetic_frames)(args.scenes, args.seed)
     depths = [sensor.measure(f, np.random.default_rng([args.seed, i, 0x5E45])) for i, f in enumerate(frames)]

@@ -73,3 +73,12 @@ def test_worlds_lists_one_line_each(capsys):
     names = [line.split()[0] for line in lines]
     assert names == ["glass_door", "glass_partition", "glass_obstacles", "glass_obstacles_bare", "indoor_random",
                      "tabletop_glassware"]
+
+
+@pytest.mark.parametrize("argv,message", [(["--set", "glass_edge_prb=0"], "unknown SensorConfig field"),
+                                          (["--set", "glass_edge_prob=2"], "glass_edge_prob=2.0 outside"),
+                                          (["--study", "--set", "glass_edge_prob=0"], "not to --study")])
+def test_calibrate_real_overrides_are_checked(capsys, argv, message):
+    assert main(["calibrate-real"] + argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
