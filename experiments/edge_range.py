@@ -21,13 +21,12 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from experiments.pane_returns import EDGE_PX, ON_GLASS
+from experiments.pane_returns import EDGE_PX, NEAR_M, ON_GLASS, far_background
 from worlds import STUDY_WORLDS
 
 STUDY_SCENES = STUDY_WORLDS
 DISTANCES = (0.8, 1.2, 1.6, 2.0, 2.5, 3.0, 3.5)  # m from the camera to the first glass obstacle
 DEPTH_BINS = (0.5, 1.0, 1.3, 1.6, 2.0, 2.5, 3.0, 4.0)  # m, glass depth
-NEAR_M = 0.25
 GROUPS = ("edge", "interior")
 MEASURES = ("on", "near")
 _NOISE_TAG, _PBR_TAG = 0xED6E, 0xED6F
@@ -95,13 +94,11 @@ def render_views(scenes: Sequence[str], seeds: Sequence[int], pbr_cfg, camera,
                     continue
                 frame = renderer.render(data, T)
                 transparent = frame.classes == CLASS_INDEX["transparent"]
-                z = frame.depth
-                with np.errstate(invalid="ignore"):
-                    glass = transparent & (frame.depth_behind > z + np.maximum(NEAR_M, ON_GLASS * z))
+                glass = far_background(frame, transparent)
                 rng = np.random.default_rng([seed, int(round(dist * 1000)), _PBR_TAG])
                 views.append(View(scene, seed, dist, frame,
                                   pbr.measure_scene(world.model, data, T, camera, rng)[glass], glass,
-                                  np.digitize(z[glass], DEPTH_BINS) - 1,
+                                  np.digitize(frame.depth[glass], DEPTH_BINS) - 1,
                                   distance_transform_edt(transparent)[glass] <= EDGE_PX))
         finally:
             renderer.close()

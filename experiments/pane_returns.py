@@ -2,7 +2,8 @@
 edges (silhouette, stickers, handle) or inside it. A return inside a pane is what
 marks a closed glass door in the costmap, so this compares the parametric model's
 term for it (`glass_surface_prob`) with the physically based sensor on the robot's
-approach to the study door: the robot camera facing the door from `distances`."""
+approach to the study door: the robot camera facing the door from `distances`.
+Only glass pixels with a far background count (`far_background`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,16 @@ import numpy as np
 
 EDGE_PX = 4  # glass pixels this close to a non-glass pixel count as the pane's edge
 ON_GLASS = 0.05  # a return within 5% of the glass depth is "the glass itself"
+NEAR_M = 0.25  # a return within this of the glass marks the costmap at the glass
+
+
+def far_background(frame, transparent: np.ndarray) -> np.ndarray:
+    """Glass pixels whose background lies farther behind than both tolerances: a return
+    there at the glass depth is the glass seen, not a leak to the floor or a wall just
+    behind the pane."""
+    z = frame.depth
+    with np.errstate(invalid="ignore"):
+        return transparent & (frame.depth_behind > z + np.maximum(NEAR_M, ON_GLASS * z))
 
 
 def pane_returns(sensors: Mapping[str, object], seeds: Sequence[int], distances: Sequence[float] = (2.0, 1.2),
@@ -41,8 +52,9 @@ def pane_returns(sensors: Mapping[str, object], seeds: Sequence[int], distances:
                 T = world.views[0].copy()  # the robot camera at the start, facing +x
                 T[0, 3] = world.params["layout"]["divider_x"] - dist
                 frame = renderer.render(data, T)
-                glass = frame.classes == CLASS_INDEX["transparent"]
-                interior = distance_transform_edt(glass) > EDGE_PX
+                transparent = frame.classes == CLASS_INDEX["transparent"]
+                glass = far_background(frame, transparent)
+                interior = glass & (distance_transform_edt(transparent) > EDGE_PX)
                 edge = glass & ~interior
                 for name, sensor in sensors.items():
                     rng = np.random.default_rng([seed, int(dist * 1000), 0x9A7E])
@@ -57,7 +69,8 @@ def pane_returns(sensors: Mapping[str, object], seeds: Sequence[int], distances:
 
 def format_pane_returns(table: dict[tuple[str, float], tuple[float, float]], seeds: Sequence[int]) -> str:
     lines = [f"glass_door seeds {seeds[0]}-{seeds[-1]}, robot camera facing the door: returns at the glass depth "
-             f"(within {ON_GLASS:.0%}) on edge glass pixels (<= {EDGE_PX} px from the pane's border) and inside",
+             f"(within {ON_GLASS:.0%}) on edge glass pixels (<= {EDGE_PX} px from the pane's border) and inside, "
+             "glass pixels with a far background",
              f"  {'sensor':<34}{'distance':>9}{'edge':>9}{'interior':>10}"]
     for (name, dist), (edge, interior) in sorted(table.items(), key=lambda kv: (-kv[0][1], kv[0][0])):
         lines.append(f"  {name:<34}{dist:>8.1f}m{edge:>8.1f}%{interior:>9.2f}%")

@@ -5,8 +5,8 @@ Pipeline per frame (vectorised numpy/OpenCV, float32):
 1. per pixel, which surface the return comes from: the first surface, the surface
    behind glass (leakage), the glass itself (Fresnel highlight, or an edge inside
    the matcher's window), the virtual surface behind a mirror, or none (dropout),
-   decided by incidence-angle-, texture- and edge-dependent rates drawn from a
-   smooth random field;
+   decided by incidence-angle-, texture- and edge-dependent rates (the edge terms
+   fading with the glass's range) drawn from a smooth random field;
 2. geometry-driven holes: stereo occlusion (pixels the right imager cannot see),
    lateral jitter and flying pixels at depth discontinuities;
 3. measurement noise (stereo: in disparity at the native matching resolution,
