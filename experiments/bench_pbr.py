@@ -93,16 +93,8 @@ def time_d435_pbr(world, data, camera, variant: str, spp: int, repeats: int) -> 
         return math.nan
     sensor = ActiveStereoSensor(pbr_config("d435-pbr", spp=spp), variant=variant)
 
-    def once() -> None:
-        sensor.measure_scene(world.model, data, world.views[0], camera, np.random.default_rng(0))
-
-    once()  # warm-up: JIT compilation
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return _median_seconds(lambda: sensor.measure_scene(world.model, data, world.views[0], camera,
+                                                        np.random.default_rng(0)), repeats)
 
 
 WORKER_BENCHES: dict[str, Callable[..., float]] = {"rgb": time_rgb, "frame": time_frame, "d435-pbr": time_d435_pbr}

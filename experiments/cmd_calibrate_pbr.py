@@ -35,14 +35,14 @@ def parse_sweep(text: str) -> tuple[str, list[float]]:
 
 
 def _check(args: argparse.Namespace):
-    """Validate everything before any rendering; returns (field, configs per value)."""
+    """Validate everything before any rendering; returns (field, configs per value, seeds)."""
     from experiments.calibrate_args import pbr_preset_name, seed_list
     from sim.sensors.active_stereo_config import pbr_config
 
-    seed_list(args)
+    seeds = seed_list(args)
     pbr_preset_name(args.preset, "--preset")
     field, values = parse_sweep(args.sweep)
-    return field, [pbr_config(args.preset, **{field: v}) for v in values]
+    return field, [pbr_config(args.preset, **{field: v}) for v in values], seeds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,12 +52,11 @@ def run(args: argparse.Namespace) -> int:
     from experiments.calibration import REAL_DIR, SENSOR_STATS, SIM_RANGE, real_stats
     from experiments.io import atomic_write_json, ensure_writable_dir
 
-    field, configs = _check(args)
+    field, configs, seeds = _check(args)
     real = real_stats(args.real_dir or REAL_DIR)
     out = ensure_writable_dir(Path(args.out))
     ranges = real_ranges(real)
     real_mean = {s: sum(f[s] for f in real.values()) / len(real) for s in SENSOR_STATS}
-    seeds = list(range(args.seed, args.seed + args.seeds))
     t0 = time.perf_counter()
     rows = []
     for cfg in configs:

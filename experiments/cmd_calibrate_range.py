@@ -30,19 +30,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace):
-    """Validate everything before any rendering; returns (preset cfg, changed cfg or None, pbr cfg, scenes)."""
+    """Validate everything before any rendering; returns (preset cfg, changed cfg or None, pbr cfg,
+    scenes, seeds)."""
     from experiments.calibrate_args import pbr_preset_name, scene_list, seed_list
     from experiments.cmd_render import parse_overrides
-    from experiments.edge_range import STUDY_SCENES
     from sim.sensors import sensor_config
     from sim.sensors.active_stereo_config import pbr_config
+    from worlds import STUDY_WORLDS
 
-    seed_list(args)
+    seeds = seed_list(args)
     base = sensor_config(args.preset)
     overrides = parse_overrides(args.set)
     changed = base.replaced(**overrides) if overrides else None
     pbr = pbr_config(pbr_preset_name(args.against, "--against"), **parse_overrides(args.against_set))
-    return base, changed, pbr, scene_list(args.scenes, STUDY_SCENES, "{s} is not a study scene")
+    return base, changed, pbr, scene_list(args.scenes, STUDY_WORLDS, "{s} is not a study scene"), seeds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,9 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from experiments.io import atomic_write_json, ensure_writable_dir
     from sim.camera import CameraSpec
 
-    base, changed, pbr_cfg, scenes = _check(args)
+    base, changed, pbr_cfg, scenes, seeds = _check(args)
     out = ensure_writable_dir(Path(args.out))
-    seeds = list(range(args.seed, args.seed + args.seeds))
     t0 = time.perf_counter()
     views = render_views(scenes, seeds, pbr_cfg, CameraSpec())
     pbr_name = " ".join([args.against] + args.against_set)

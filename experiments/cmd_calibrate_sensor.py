@@ -28,14 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace):
-    """Validate everything before any rendering; returns (base cfg, pbr cfg, scenes, size)."""
+    """Validate everything before any rendering; returns (base cfg, pbr cfg, scenes, size, seeds)."""
     from experiments.calibrate_args import pbr_preset_name, scene_list, seed_list
     from sim.camera import CameraSpec, parse_size
     from sim.sensors import sensor_config
     from sim.sensors.active_stereo_config import pbr_config
     from worlds import WORLDS
 
-    seed_list(args)
+    seeds = seed_list(args)
     if args.sweeps < 1:
         raise ValueError(f"--sweeps={args.sweeps}: expected at least 1")
     base = sensor_config(args.preset)
@@ -43,7 +43,7 @@ def _check(args: argparse.Namespace):
     scenes = scene_list(args.scenes, WORLDS, "unknown world {s}")
     size = parse_size(args.size)
     CameraSpec(*size)
-    return base, pbr, scenes, size
+    return base, pbr, scenes, size, seeds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,9 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from experiments.calibration import REAL_DIR, real_stats
     from experiments.io import atomic_write_json
 
-    base, pbr_cfg, scenes, size = _check(args)
+    base, pbr_cfg, scenes, size, seeds = _check(args)
     real = real_ranges(real_stats(args.real_dir or REAL_DIR))
-    seeds = list(range(args.seed, args.seed + args.seeds))
     t0 = time.perf_counter()
     rendered = render_groups(scenes, seeds, pbr_cfg, size)
     t_render = time.perf_counter() - t0
@@ -97,18 +96,14 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_pane_returns(preset: str, pbr_cfg, size) -> None:
     """The term the statistics above leave free: returns from inside a pane."""
-    import dataclasses
-
-    from experiments.pane_returns import format_pane_returns, pane_returns
+    from experiments.edge_range import format_pane_returns, pane_returns
     from sim.camera import CameraSpec
-    from sim.sensors import make_sensor, sensor_config
+    from sim.sensors import sensor_config
 
     base = sensor_config(preset)
-    sensors = {preset: make_sensor(base),
-               f"{preset} glass_surface_prob=0.04": make_sensor(dataclasses.replace(base, glass_surface_prob=0.04)),
-               pbr_cfg.preset: make_sensor(pbr_cfg)}
+    parametric = {preset: base, f"{preset} glass_surface_prob=0.04": base.replaced(glass_surface_prob=0.04)}
     seeds = list(range(6))
-    print(format_pane_returns(pane_returns(sensors, seeds, camera=CameraSpec(*size)), seeds))
+    print(format_pane_returns(pane_returns(parametric, pbr_cfg, seeds, CameraSpec(*size)), seeds))
 
 
 def _finite_or_none(obj):

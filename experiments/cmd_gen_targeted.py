@@ -17,7 +17,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--size", default=f"{d.width}x{d.height}", help="WIDTHxHEIGHT, 4:3 (max 960x720)")
     parser.add_argument("--spp", type=int, default=d.spp, help="path-tracer samples per pixel")
     parser.add_argument("--seed", type=int, default=d.seed, help="base world seed")
-    parser.add_argument("--renderer", default=d.renderer, help=f"one of {', '.join(RENDERERS)}")
+    parser.add_argument("--renderer", default=d.renderer, help=f"one of {', '.join(sorted(RENDERERS))}")
 
 
 def run(args) -> int:

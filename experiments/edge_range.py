@@ -11,20 +11,25 @@ counted as a return "on" the glass (within 5% of its depth) or "near" it (within
 pane's edge (<= 4 px from a non-glass pixel) and inside it. Only glass pixels
 whose background is farther than both tolerances count, so a return there is the
 glass seen, never the floor or a wall just behind the pane.
+
+`pane_returns` pools the same views of the glass door by camera distance, for the
+returns from inside a pane (`optigeo calibrate-sensor` prints it).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from typing import NamedTuple, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from experiments.pane_returns import EDGE_PX, NEAR_M, ON_GLASS, far_background
 from worlds import STUDY_WORLDS
 
-STUDY_SCENES = STUDY_WORLDS
+EDGE_PX = 4  # glass pixels this close to a non-glass pixel count as the pane's edge
+ON_GLASS = 0.05  # a return within 5% of the glass depth is "the glass itself"
+NEAR_M = 0.25  # a return within this of the glass marks the costmap at the glass
+
 DISTANCES = (0.8, 1.2, 1.6, 2.0, 2.5, 3.0, 3.5)  # m from the camera to the first glass obstacle
 DEPTH_BINS = (0.5, 1.0, 1.3, 1.6, 2.0, 2.5, 3.0, 4.0)  # m, glass depth
 GROUPS = ("edge", "interior")
@@ -45,6 +50,15 @@ class View(NamedTuple):
     glass: np.ndarray
     bin_index: np.ndarray
     edge: np.ndarray
+
+
+def far_background(frame, transparent: np.ndarray) -> np.ndarray:
+    """Glass pixels whose background lies farther behind than both tolerances: a return
+    there at the glass depth is the glass seen, not a leak to the floor or a wall just
+    behind the pane."""
+    z = frame.depth
+    with np.errstate(invalid="ignore"):
+        return transparent & (frame.depth_behind > z + np.maximum(NEAR_M, ON_GLASS * z))
 
 
 def _first_glass_x(world) -> float:
@@ -78,9 +92,9 @@ def render_views(scenes: Sequence[str], seeds: Sequence[int], pbr_cfg, camera,
 
     pbr = ActiveStereoSensor(pbr_cfg)
     views = []
-    unknown = sorted(set(scenes) - set(STUDY_SCENES))
+    unknown = sorted(set(scenes) - set(STUDY_WORLDS))
     if unknown:
-        raise ValueError(f"scenes {unknown}: expected some of the study scenes {list(STUDY_SCENES)}")
+        raise ValueError(f"scenes {unknown}: expected some of the study scenes {list(STUDY_WORLDS)}")
     for scene, seed in itertools.product(scenes, seeds):
         world = build_world(scene, seed)
         data = mujoco.MjData(world.model)
@@ -114,13 +128,18 @@ def parametric_depths(cfg, views: Sequence[View]) -> list[np.ndarray]:
             [v.glass] for v in views]
 
 
+def _hits(view: View, depth: np.ndarray) -> dict[str, np.ndarray]:
+    """measure -> which of the view's counted glass pixels return on / near the glass."""
+    z = view.frame.depth[view.glass]
+    err = np.abs(depth - z)
+    return {"on": (depth > 0) & (err < ON_GLASS * z), "near": (depth > 0) & (err < NEAR_M)}
+
+
 def return_table(views: Sequence[View], depths: Sequence[np.ndarray]) -> dict[tuple, tuple[float, int]]:
     """(scene, bin index, group, measure) -> (% of that cell's glass pixels, pixel count)."""
     sums: dict[tuple, np.ndarray] = {}
     for v, d in zip(views, depths):
-        z = v.frame.depth[v.glass]
-        err = np.abs(d - z)
-        hit = {"on": (d > 0) & (err < ON_GLASS * z), "near": (d > 0) & (err < NEAR_M)}
+        hit = _hits(v, d)
         for group, member in (("edge", v.edge), ("interior", ~v.edge)):
             for b in range(len(DEPTH_BINS) - 1):
                 cell = member & (v.bin_index == b)
@@ -153,4 +172,38 @@ def format_table(tables: dict[str, dict], scenes: Sequence[str]) -> str:
                          f"{tables[n].get(key[:3] + ('near',), (math.nan, 0))[0]:<9.1f}" for n in names]
                 lines.append(f"  {scene:<16}{DEPTH_BINS[b]:>4.1f}-{DEPTH_BINS[b + 1]:<4.1f} {group:>9} "
                              f"{reference[key][1]:>7}  " + "  ".join(cells))
+    return "\n".join(lines)
+
+
+def pane_returns(parametric: Mapping[str, object], pbr_cfg, seeds: Sequence[int], camera,
+                 distances: Sequence[float] = (2.0, 1.2)) -> dict[tuple[str, float], tuple[float, float]]:
+    """(sensor name, camera distance) -> (% of edge, % of interior glass pixels returning the
+    glass depth), on `glass_door` approach views pooled over `seeds`.
+
+    `parametric` maps names to parametric `SensorConfig`s; the physically based sensor
+    is named by its preset. This isolates the term a closed door hinges on: returns
+    from inside a pane.
+    """
+    views = render_views(["glass_door"], seeds, pbr_cfg, camera, distances)
+    depths = {pbr_cfg.preset: [v.pbr_depth for v in views]}
+    depths.update({name: parametric_depths(cfg, views) for name, cfg in parametric.items()})
+    out = {}
+    for name, per_view in depths.items():
+        for dist in distances:
+            c = np.zeros(4)
+            for v, d in zip(views, per_view):
+                if v.distance == dist:
+                    on = _hits(v, d)["on"]
+                    c += [(on & v.edge).sum(), v.edge.sum(), (on & ~v.edge).sum(), (~v.edge).sum()]
+            out[(name, dist)] = (100.0 * c[0] / max(c[1], 1), 100.0 * c[2] / max(c[3], 1))
+    return out
+
+
+def format_pane_returns(table: dict[tuple[str, float], tuple[float, float]], seeds: Sequence[int]) -> str:
+    lines = [f"glass_door seeds {seeds[0]}-{seeds[-1]}, robot camera facing the door: returns at the glass depth "
+             f"(within {ON_GLASS:.0%}) on edge glass pixels (<= {EDGE_PX} px from the pane's border) and inside, "
+             "glass pixels with a far background",
+             f"  {'sensor':<34}{'distance':>9}{'edge':>9}{'interior':>10}"]
+    for (name, dist), (edge, interior) in sorted(table.items(), key=lambda kv: (-kv[0][1], kv[0][0])):
+        lines.append(f"  {name:<34}{dist:>8.1f}m{edge:>8.1f}%{interior:>9.2f}%")
     return "\n".join(lines)

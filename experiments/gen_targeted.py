@@ -33,12 +33,12 @@ from typing import Literal
 import numpy as np
 
 from experiments.io import atomic_write_json, ensure_writable_dir
+from experiments.render_frame import RENDERERS, check_renderer
 from optigeo.frames import write_index
 
 Subset = Literal["object", "general"]
 SUBSETS: tuple[Subset, ...] = ("object", "general")
 CHOICES = {"object": ("object",), "general": ("general",), "both": SUBSETS}
-RENDERERS = ("mitsuba", "mujoco")
 # Table tab:rendering_details columns.
 TABLE = {"object": ("Tabletop glassware", "Clean transparent-object geometry"),
          "general": ("Indoor layouts", "Scene-level geometric diversity")}
@@ -74,7 +74,7 @@ class TargetedConfig:
         if self.subset not in CHOICES:
             raise ValueError(f"subset={self.subset!r}: expected one of {sorted(CHOICES)}")
         if self.renderer not in RENDERERS:
-            raise ValueError(f"renderer={self.renderer!r}: expected one of {list(RENDERERS)}")
+            raise ValueError(f"renderer={self.renderer!r}: expected one of {sorted(RENDERERS)}")
         for name, value, lo, hi in (("scenes", self.scenes, 1, ATTEMPT_STRIDE - 1), ("views", self.views, 1, 64),
                                     ("spp", self.spp, 1, 4096), ("seed", self.seed, 0, 2**31 - 1)):
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -152,8 +152,6 @@ def _spp(cfg: TargetedConfig) -> int | None:
 
 def make_renderer(cfg: TargetedConfig, model, camera, seed: int):
     """A renderer of `cfg.renderer` for one view (its own intrinsics and seed)."""
-    from experiments.render_frame import RENDERERS
-
     return RENDERERS[cfg.renderer](model, camera, _spp(cfg), seed)[0]
 
 
@@ -234,8 +232,6 @@ def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = Tru
         PermissionError / NotADirectoryError: `out` cannot be written.
     """
     from tqdm import tqdm
-
-    from experiments.render_frame import check_renderer
 
     check_renderer(cfg.renderer, _spp(cfg))
     out = ensure_writable_dir(out)

@@ -13,7 +13,6 @@ from experiments.stats import summarise
 from experiments.trial import TrialConfig, run_trial
 from worlds import STUDY_WORLDS
 
-STUDY_SCENES = STUDY_WORLDS
 RESULT_KEYS = ("scene", "trial", "source", "seed", "outcome", "collided_with", "collided_class",
                "path_length", "shortest_path", "time_s", "spl", "detail")
 
@@ -22,7 +21,7 @@ RESULT_KEYS = ("scene", "trial", "source", "seed", "outcome", "collided_with", "
 class StudyConfig:
     """A study. `sources` are depth-source specs (sensor, oracle, student[:PATH], custom:...)."""
 
-    scenes: tuple[str, ...] = STUDY_SCENES
+    scenes: tuple[str, ...] = STUDY_WORLDS
     trials: int = 20
     sources: tuple[str, ...] = ("sensor", "oracle")
     seed: int = 0

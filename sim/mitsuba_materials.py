@@ -49,7 +49,8 @@ def geom_rgba(model: mujoco.MjModel, g: int) -> np.ndarray:
     return rgba
 
 
-def _texture_id(model: mujoco.MjModel, g: int) -> int:
+def texture_id(model: mujoco.MjModel, g: int) -> int:
+    """The 2D/cube colour texture a geom's material shows, -1 for none (or a skybox)."""
     mat = model.geom_matid[g]
     if mat < 0:
         return -1
@@ -74,7 +75,7 @@ class Albedo:
 
     def __init__(self, model: mujoco.MjModel, g: int, cache: dict):
         self.rgba = geom_rgba(model, g)
-        self.tex = _texture_id(model, g)
+        self.tex = texture_id(model, g)
         mat = model.geom_matid[g]
         self.repeat = np.asarray(model.mat_texrepeat[mat], float) if mat >= 0 else np.ones(2)
         self.uniform = bool(model.mat_texuniform[mat]) if mat >= 0 else False

@@ -42,7 +42,7 @@ import numpy as np
 from sim.mitsuba_lights import (CEILING_SPOT_DEG, EMITTER_KEYS, ENVIRONMENT_RADIANCE, HEADLIGHT_GAIN,
                                 LIGHT_REFERENCE_M, light_dicts)
 from sim.mitsuba_materials import (GLASS_IOR, SHINY, Albedo, geom_bsdf, geom_rgba, linear_to_srgb, set_bsdf,
-                                   srgb_to_linear, texture_image)
+                                   srgb_to_linear, texture_id, texture_image)
 from sim.mitsuba_shapes import THIN_RATIO, box_mesh, ellipsoid_mesh, geom_shapes, mesh_shape
 from sim.mitsuba_variant import PBR_HINT, choose_variant, import_mitsuba, load_mitsuba
 from worlds.optics import CLASS_INDEX, GROUP_ROBOT, OPTICAL_CLASSES, geom_classes
@@ -52,7 +52,7 @@ __all__ = [  # this module's API, with the names re-exported from the part modul
     "mitsuba_camera_to_world", "path_integrator", "scene_dict", "sensor_dict",
     "CEILING_SPOT_DEG", "EMITTER_KEYS", "ENVIRONMENT_RADIANCE", "HEADLIGHT_GAIN", "LIGHT_REFERENCE_M", "light_dicts",
     "GLASS_IOR", "SHINY", "Albedo", "geom_bsdf", "geom_rgba", "linear_to_srgb", "set_bsdf", "srgb_to_linear",
-    "texture_image",
+    "texture_id", "texture_image",
     "THIN_RATIO", "box_mesh", "ellipsoid_mesh", "geom_shapes", "mesh_shape",
     "PBR_HINT", "choose_variant", "import_mitsuba", "load_mitsuba",
 ]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.sensors.config import ConfigFields
+from sim.sensors.config import Bound, ConfigFields
 
 
 @dataclass(frozen=True)
@@ -89,19 +89,7 @@ class ActiveStereoConfig(ConfigFields):
     depth_unit: float = 0.001
 
     def __post_init__(self) -> None:
-        if not isinstance(self.preset, str) or not self.preset:
-            raise ValueError(f"ActiveStereoConfig.preset must be a non-empty string, got {self.preset!r}")
-        for name, (lo, hi, integer) in _RANGES.items():
-            value = getattr(self, name)
-            kind = int if integer else (int, float)
-            if isinstance(value, bool) or not isinstance(value, kind) or (not integer and math.isnan(value)):
-                expected = "an integer" if integer else "a number"
-                raise ValueError(f"ActiveStereoConfig.{name}={value!r} is not {expected}")
-            if not lo <= value <= hi:
-                raise ValueError(f"ActiveStereoConfig.{name}={value!r} outside the allowed range [{lo}, {hi}]")
-        if self.min_range >= self.max_range:
-            raise ValueError(f"ActiveStereoConfig.min_range={self.min_range!r} must be below "
-                             f"max_range={self.max_range!r}")
+        self._check_fields(_BOUNDS)
         if self.ir_albedo_min > self.ir_albedo_max:
             raise ValueError(f"ActiveStereoConfig.ir_albedo_min={self.ir_albedo_min!r} must not exceed "
                              f"ir_albedo_max={self.ir_albedo_max!r}")
@@ -110,34 +98,33 @@ class ActiveStereoConfig(ConfigFields):
 
 
 _INF = math.inf
-# field -> (low, high, integer?); every bound is inclusive
-_RANGES: dict[str, tuple[float, float, bool]] = {
-    "baseline": (0.001, 1.0, False),
-    "min_range": (0.01, 100.0, False),
-    "max_range": (0.02, _INF, False),
-    "matching_width": (8, 1280, True),
-    "spp": (1, 4096, True),
-    "max_bounces": (2, 64, True),
-    "dots": (1, 10_000_000, True),
-    "pattern_width": (8, 8192, True),
-    "pattern_seed": (0, 2**63 - 1, True),
-    "dot_sigma": (0.05, 5.0, False),
-    "projector_hfov_deg": (1.0, 170.0, False),
-    "projector_vfov_deg": (1.0, 170.0, False),
-    "ambient": (0.0, 100.0, False),
-    "glass_scatter": (0.0, 0.5, False),
-    "ir_albedo_min": (0.0, 1.0, False),
-    "ir_albedo_max": (0.0, 1.0, False),
-    "exposure_percentile": (50.0, 100.0, False),
-    "exposure_level": (1.0, 255.0, False),
-    "ir_noise_dn": (0.0, 64.0, False),
-    "block_size": (1, 31, True),
-    "uniqueness": (0, 100, True),
-    "texture_threshold_dn": (0.0, 255.0, False),
-    "lr_max_diff": (-1.0, 100.0, False),
-    "speckle_window": (0, 10_000, True),
-    "refine_iters": (0, 20, True),
-    "depth_unit": (0.0, 1.0, False),
+_BOUNDS: dict[str, Bound] = {  # every bound inclusive
+    "baseline": Bound(0.001, 1.0),
+    "min_range": Bound(0.01, 100.0),
+    "max_range": Bound(0.02, _INF),
+    "matching_width": Bound(8, 1280, integer=True),
+    "spp": Bound(1, 4096, integer=True),
+    "max_bounces": Bound(2, 64, integer=True),
+    "dots": Bound(1, 10_000_000, integer=True),
+    "pattern_width": Bound(8, 8192, integer=True),
+    "pattern_seed": Bound(0, 2**63 - 1, integer=True),
+    "dot_sigma": Bound(0.05, 5.0),
+    "projector_hfov_deg": Bound(1.0, 170.0),
+    "projector_vfov_deg": Bound(1.0, 170.0),
+    "ambient": Bound(0.0, 100.0),
+    "glass_scatter": Bound(0.0, 0.5),
+    "ir_albedo_min": Bound(0.0, 1.0),
+    "ir_albedo_max": Bound(0.0, 1.0),
+    "exposure_percentile": Bound(50.0, 100.0),
+    "exposure_level": Bound(1.0, 255.0),
+    "ir_noise_dn": Bound(0.0, 64.0),
+    "block_size": Bound(1, 31, integer=True),
+    "uniqueness": Bound(0, 100, integer=True),
+    "texture_threshold_dn": Bound(0.0, 255.0),
+    "lr_max_diff": Bound(-1.0, 100.0),
+    "speckle_window": Bound(0, 10_000, integer=True),
+    "refine_iters": Bound(0, 20, integer=True),
+    "depth_unit": Bound(0.0, 1.0),
 }
 
 

@@ -8,17 +8,46 @@ random field so failures come in blobs (`blob_px`), as on real sensors.
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import asdict, dataclass, fields
-from typing import Literal
+from typing import Literal, NamedTuple
 
 SensorKind = Literal["stereo", "tof", "ideal"]
 SENSOR_KINDS: tuple[str, ...] = ("stereo", "tof", "ideal")
 
 
+class Bound(NamedTuple):
+    """A numeric field's allowed range: lo..hi, lo excluded when lo_open; integer fields
+    must hold an int."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    integer: bool = False
+
+
 class ConfigFields:
-    """What every sensor config dataclass shares: its parameters as JSON and its field names."""
+    """What every sensor config dataclass shares: its parameters as JSON, its field
+    names, copies with fields replaced, and the checks of its preset name and bounds."""
+
+    def _check_fields(self, bounds: dict[str, Bound]) -> None:
+        """ValueError naming the first bad field: an empty preset name, a value that is
+        not a number (an int for integer fields) or outside its bound, or
+        min_range >= max_range."""
+        name = type(self).__name__
+        if not isinstance(self.preset, str) or not self.preset:
+            raise ValueError(f"{name}.preset must be a non-empty string, got {self.preset!r}")
+        for field, (lo, hi, lo_open, integer) in bounds.items():
+            value = getattr(self, field)
+            kind = int if integer else (int, float)
+            if isinstance(value, bool) or not isinstance(value, kind) or (not integer and math.isnan(value)):
+                raise ValueError(f"{name}.{field}={value!r} is not {'an integer' if integer else 'a number'}")
+            if (value <= lo if lo_open else value < lo) or value > hi:
+                raise ValueError(f"{name}.{field}={value!r} outside the allowed range "
+                                 f"{'(' if lo_open else '['}{lo}, {hi}]")
+        if self.min_range >= self.max_range:
+            raise ValueError(f"{name}.min_range={self.min_range!r} must be below max_range={self.max_range!r}")
 
     def to_dict(self) -> dict:
         """Every parameter, JSON-serialisable (inf written as the string "inf")."""
@@ -181,22 +210,11 @@ class SensorConfig(ConfigFields):
     specular_dropout_prob: float = 0.2
 
     def __post_init__(self) -> None:
-        if not isinstance(self.preset, str) or not self.preset:
-            raise ValueError(f"SensorConfig.preset must be a non-empty string, got {self.preset!r}")
         if self.kind not in SENSOR_KINDS:
             raise ValueError(f"SensorConfig.kind={self.kind!r}; expected one of {SENSOR_KINDS}")
         if not isinstance(self.occlusion_holes, bool):
             raise ValueError(f"SensorConfig.occlusion_holes={self.occlusion_holes!r}; expected True or False")
-        for name, (lo, hi, lo_open) in _RANGES.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-                raise ValueError(f"SensorConfig.{name}={value!r} is not a number")
-            if (value <= lo if lo_open else value < lo) or value > hi:
-                left = "(" if lo_open else "["
-                raise ValueError(f"SensorConfig.{name}={value!r} outside the allowed range {left}{lo}, {hi}]")
-        if self.min_range >= self.max_range:
-            raise ValueError(
-                f"SensorConfig.min_range={self.min_range!r} must be below max_range={self.max_range!r}")
+        self._check_fields(_BOUNDS)
         if self.specular_lobe_deg >= self.specular_grazing_deg:
             raise ValueError(
                 f"SensorConfig.specular_lobe_deg={self.specular_lobe_deg!r} must be below "
@@ -205,43 +223,42 @@ class SensorConfig(ConfigFields):
 
 
 _INF = math.inf
-# field -> (low, high, low bound open?)
-_RANGES: dict[str, tuple[float, float, bool]] = {
-    "min_range": (0.0, _INF, False),
-    "max_range": (0.0, _INF, True),
-    "baseline": (0.0, 1.0, True),
-    "subpixel_std": (0.0, 10.0, False),
-    "disparity_step": (0.0, 1.0, False),
-    "matching_width": (0.0, 8192.0, False),
-    "match_window_px": (1.0, 64.0, False),
-    "tof_noise_a": (0.0, 1.0, False),
-    "tof_noise_b": (0.0, 1.0, False),
-    "tof_noise_z0": (0.0, 10.0, False),
-    "grazing_noise": (0.0, 1.0, False),
-    "depth_unit": (0.0, 1.0, False),
-    "lateral_jitter_px": (0.0, 10.0, False),
-    "edge_jump_rel": (0.0, 10.0, True),
-    "flying_prob": (0.0, 1.0, False),
-    "multipath_gain": (0.0, 10.0, False),
-    "multipath_max": (0.0, 10.0, False),
-    "signal_range": (0.0, _INF, True),
-    "opaque_dropout_prob": (0.0, 1.0, False),
-    "opaque_textureless_prob": (0.0, 1.0, False),
-    "texture_contrast": (0.0, 1.0, True),
-    "projector_range": (0.0, 100.0, True),
-    "opaque_grazing_deg": (0.0, 90.0, True),
-    "blob_px": (1.0, 1000.0, False),
-    "glass_ior": (1.0, 4.0, True),
-    "glass_surface_prob": (0.0, 1.0, False),
-    "glass_specular_lobe_deg": (0.0, 90.0, True),
-    "glass_leak_prob": (0.0, 1.0, False),
-    "glass_edge_prob": (0.0, 1.0, False),
-    "glass_edge_contrast": (0.0, 100.0, False),
-    "glass_edge_range": (0.0, _INF, True),
-    "glass_edge_falloff": (0.0, 20.0, False),
-    "glass_grazing_deg": (0.0, 90.0, True),
-    "mirror_virtual_prob": (0.0, 1.0, False),
-    "specular_lobe_deg": (0.0, 90.0, False),
-    "specular_grazing_deg": (0.0, 90.0, True),
-    "specular_dropout_prob": (0.0, 1.0, False),
+_BOUNDS: dict[str, Bound] = {
+    "min_range": Bound(0.0, _INF),
+    "max_range": Bound(0.0, _INF, lo_open=True),
+    "baseline": Bound(0.0, 1.0, lo_open=True),
+    "subpixel_std": Bound(0.0, 10.0),
+    "disparity_step": Bound(0.0, 1.0),
+    "matching_width": Bound(0.0, 8192.0),
+    "match_window_px": Bound(1.0, 64.0),
+    "tof_noise_a": Bound(0.0, 1.0),
+    "tof_noise_b": Bound(0.0, 1.0),
+    "tof_noise_z0": Bound(0.0, 10.0),
+    "grazing_noise": Bound(0.0, 1.0),
+    "depth_unit": Bound(0.0, 1.0),
+    "lateral_jitter_px": Bound(0.0, 10.0),
+    "edge_jump_rel": Bound(0.0, 10.0, lo_open=True),
+    "flying_prob": Bound(0.0, 1.0),
+    "multipath_gain": Bound(0.0, 10.0),
+    "multipath_max": Bound(0.0, 10.0),
+    "signal_range": Bound(0.0, _INF, lo_open=True),
+    "opaque_dropout_prob": Bound(0.0, 1.0),
+    "opaque_textureless_prob": Bound(0.0, 1.0),
+    "texture_contrast": Bound(0.0, 1.0, lo_open=True),
+    "projector_range": Bound(0.0, 100.0, lo_open=True),
+    "opaque_grazing_deg": Bound(0.0, 90.0, lo_open=True),
+    "blob_px": Bound(1.0, 1000.0),
+    "glass_ior": Bound(1.0, 4.0, lo_open=True),
+    "glass_surface_prob": Bound(0.0, 1.0),
+    "glass_specular_lobe_deg": Bound(0.0, 90.0, lo_open=True),
+    "glass_leak_prob": Bound(0.0, 1.0),
+    "glass_edge_prob": Bound(0.0, 1.0),
+    "glass_edge_contrast": Bound(0.0, 100.0),
+    "glass_edge_range": Bound(0.0, _INF, lo_open=True),
+    "glass_edge_falloff": Bound(0.0, 20.0),
+    "glass_grazing_deg": Bound(0.0, 90.0, lo_open=True),
+    "mirror_virtual_prob": Bound(0.0, 1.0),
+    "specular_lobe_deg": Bound(0.0, 90.0),
+    "specular_grazing_deg": Bound(0.0, 90.0, lo_open=True),
+    "specular_dropout_prob": Bound(0.0, 1.0),
 }

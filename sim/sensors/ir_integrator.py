@@ -88,28 +88,23 @@ def register() -> str:
                 active &= si.is_valid()
                 bsdf = si.bsdf(ray)
                 gather = active & ~mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
+                # dust on glass (glass_scatter > 0): a Lambertian share of the projector's light
+                # at each glass interface; dielectrics transmit by DeltaTransmission, thin sheets by Null
+                passes = (mi.has_flag(bsdf.flags(), mi.BSDFFlags.DeltaTransmission)
+                          | mi.has_flag(bsdf.flags(), mi.BSDFFlags.Null))
+                dusty = active & ~gather & passes & (self.glass_scatter > 0)
+                shaded = gather | dusty
                 # the projector: a delta emitter, so its one sample is exact
-                ds, weight = scene.sample_emitter_direction(si, sampler.next_2d(gather), False, gather)
-                lit = gather & (ds.pdf > 0)
-                value = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
+                ds, weight = scene.sample_emitter_direction(si, sampler.next_2d(shaded), False, shaded)
+                lit = shaded & (ds.pdf > 0)
+                value = dr.select(gather, bsdf.eval(ctx, si, si.to_local(ds.d), lit & gather),
+                                  (self.glass_scatter / dr.pi) * dr.abs(dr.dot(si.n, ds.d)))
                 t = self._transmittance(scene, si, ds.p, lit)
                 result += dr.select(lit, throughput * value * weight * t, 0.0)
                 # ambient IR: unshadowed uniform irradiance on the first diffuse surface
                 result += dr.select(gather, throughput * bsdf.eval_diffuse_reflectance(si, gather)
                                     * (self.ambient / dr.pi), 0.0)
-                if self.glass_scatter > 0:
-                    # dust on a glass interface: a Lambertian share of the projector's light
-                    # dielectrics transmit by DeltaTransmission, thin sheets by Null
-                    passes = (mi.has_flag(bsdf.flags(), mi.BSDFFlags.DeltaTransmission)
-                              | mi.has_flag(bsdf.flags(), mi.BSDFFlags.Null))
-                    glass = active & ~gather & passes
-                    ds_g, weight_g = scene.sample_emitter_direction(si, sampler.next_2d(glass), False, glass)
-                    lit_g = glass & (ds_g.pdf > 0)
-                    cos_g = dr.abs(dr.dot(si.n, ds_g.d))
-                    t_g = self._transmittance(scene, si, ds_g.p, lit_g)
-                    result += dr.select(lit_g, throughput * weight_g * t_g * (self.glass_scatter / dr.pi) * cos_g,
-                                        0.0)
-                    throughput *= dr.select(glass, 1.0 - self.glass_scatter, 1.0)
+                throughput *= dr.select(dusty, 1.0 - self.glass_scatter, 1.0)
                 active &= ~gather
                 bs, w = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
                 throughput *= w

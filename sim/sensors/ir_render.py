@@ -29,15 +29,14 @@ _OPAQUE = CLASS_INDEX["opaque"]
 def ir_albedo(model, lo: float, hi: float) -> np.ndarray:
     """(ngeom,) NIR albedo lo + (hi - lo) * Y, Y the linear (Rec. 709) luminance of each
     geom's visible colour (rgba times its texture's mean, when it has one)."""
-    from sim.mitsuba_scene import geom_rgba, srgb_to_linear, texture_image
+    from sim.mitsuba_scene import geom_rgba, srgb_to_linear, texture_id, texture_image
 
     lum_w = np.array([0.2126, 0.7152, 0.0722])
     textures: dict[int, float] = {}
     out = np.empty(model.ngeom)
     for g in range(model.ngeom):
         y = float(srgb_to_linear(geom_rgba(model, g)[:3]) @ lum_w)
-        mat = model.geom_matid[g]
-        tex = int(model.mat_texid[mat].max()) if mat >= 0 else -1  # any texture role
+        tex = texture_id(model, g)
         if tex >= 0:
             if tex not in textures:
                 textures[tex] = float(np.mean(srgb_to_linear(texture_image(model, tex)) @ lum_w))

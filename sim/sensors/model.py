@@ -164,10 +164,10 @@ class DepthSensor:
             bins = (cos.reshape(-1)[gi] * np.float32(_LUT_SIZE - 1) + np.float32(0.5)).astype(np.intp)
             p_surf, p_leak = self._glass_lut[0][bins], self._glass_lut[1][bins]
             half_window = 0.5 * cfg.match_window_px / scale  # rendered px
-            edge_dist = None
+            edge_dist = fade = None
             if cfg.glass_edge_prob > 0 or cfg.glass_edge_contrast > 0:
                 edge_dist = glass_edge_distance(frame.depth, cls == _TRANSPARENT).reshape(-1)[gi]
-            fade = self._edge_fade(tf[gi])
+                fade = self._edge_fade(tf[gi])
             if cfg.glass_edge_prob > 0:
                 band = edge_dist <= half_window
                 p_surf[band] += (1.0 - p_surf[band]) * (np.float32(cfg.glass_edge_prob) * fade[band])
@@ -209,7 +209,7 @@ class DepthSensor:
             return np.ones(z.shape, np.float32)
         with np.errstate(divide="ignore"):
             ratio = np.float32(cfg.glass_edge_range) / z
-        return np.minimum(np.float32(1.0), ratio ** np.float32(cfg.glass_edge_falloff)).astype(np.float32)
+        return np.minimum(np.float32(1.0), ratio ** np.float32(cfg.glass_edge_falloff))
 
     def _opaque_dropout(self, frame: Frame, z_half: np.ndarray, cos_half: np.ndarray, g: np.ndarray,
                         scale: float):

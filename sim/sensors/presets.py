@@ -31,8 +31,8 @@ frames on every view of tabletop_glassware seeds 0-9 (`optigeo calibrate-real`):
   only at its edges (glass_edge_prob, calibrated) and where it carries stickers or
   fittings (real geometry). The tabletop statistics do not constrain this term (the
   same at 0, 0.05 and 0.2), and `d435-pbr`, which path-traces the IR pair and
-  matches it, gives 0.01% of interior door pixels at the glass depth seen from
-  2 m, against 0.50% with the earlier 0.04 (a Fresnel R/(R+T^2) guess that placed
+  matches it, gives 0.03% of interior door pixels at the glass depth seen from
+  2 m, against 1.21% with the earlier 0.04 (a Fresnel R/(R+T^2) guess that placed
   the reflected pattern on the pane; `optigeo calibrate-sensor` prints both). ToF
   keeps its surface term: its own light reflected at normal incidence does come
   back with the glass's path length.
