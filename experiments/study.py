@@ -101,7 +101,8 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
         video_dir = out / "videos"
         video_dir.mkdir(exist_ok=True)
     todo = [(s, i, src, cfg, video_dir) for (s, i, src) in cfg.jobs() if (s, i, src) not in done]
-    _run_jobs(todo, cfg.workers, log_path, done, progress, total=len(cfg.jobs()), ray_address=ray_address)
+    _run_jobs(todo, cfg.workers, log_path, done, progress, total=len(cfg.jobs()), ray_address=ray_address,
+              commit=_git_commit())
     results = _results(cfg, [done[k] for k in cfg.jobs()])
     atomic_write_json(out / "results.json", results)
     from experiments.report import write_report
@@ -158,7 +159,7 @@ def _ray_results(todo, address: str):
         yield ray.get(ready[0])
 
 
-def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None) -> None:
+def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None, commit="unknown") -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=total, initial=total - len(todo), desc="trials", unit="trial", disable=not progress)
@@ -175,6 +176,7 @@ def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None) 
             results = pool.imap_unordered(_job, todo)
         try:
             for row in results:
+                row["git"] = commit  # a resumed study may mix commits; results.json lists them
                 _append(log_path, row)
                 done[(row["scene"], row["trial"], row["source"])] = row
                 bar.set_postfix_str(f"{row['scene']}/{row['source']}: {row['outcome']}")
@@ -188,9 +190,16 @@ def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None) 
 
 
 def _git_commit() -> str:
+    """HEAD's commit, with "+dirty" when tracked files differ from it (the trials ran uncommitted code)."""
+    here = Path(__file__).parent
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).parent).stdout.strip() or "unknown"
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=here).stdout.strip()
+        if not head:
+            return "unknown"
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--"], capture_output=True, timeout=10,
+                               cwd=here).returncode == 1
+        return head + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -200,4 +209,5 @@ def _results(cfg: StudyConfig, rows: list[dict]) -> dict:
     config = asdict(cfg)
     config.pop("workers")  # how the work was spread does not change the results
     return {"config": config, "git": _git_commit(),
+            "trial_git": sorted({r.get("git", "unknown") for r in rows}),
             "sources": summarise(trials, list(cfg.sources), list(cfg.scenes)), "trials": trials}

@@ -181,7 +181,7 @@ class _Video:
         self.cv2 = cv2
 
     def add(self, obs, depth_used, nav) -> None:
-        from experiments.figures import video_panel
+        from experiments.video_panel import video_panel
 
         panel = video_panel(obs.frame.rgb, obs.sensor_depth, depth_used, nav.debug(), obs.pose)
         if self.writer is None:

@@ -35,6 +35,21 @@ def test_same_study_twice_gives_identical_trials(tmp_path):
     for name in ("results.json", "trials.jsonl", "report.md", "success.png", "map_glass_partition.png"):
         assert (tmp_path / "a" / name).is_file(), name
     json.loads((tmp_path / "a" / "results.json").read_text())
+    assert a["trial_git"] == [a["git"]]
+
+
+def test_results_name_every_commit_that_ran_trials(tmp_path):
+    cfg = StudyConfig(scenes=("glass_partition",), trials=1, sources=("oracle",), trial=TrialConfig(time_limit=5.0))
+    first = run_study(cfg, tmp_path, progress=False)
+    log = tmp_path / "trials.jsonl"
+    rows = read_log(log)
+    assert [r["git"] for r in rows] == [first["git"]]
+    rows[0]["git"] = "0" * 40
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    resumed = run_study(StudyConfig(scenes=cfg.scenes, trials=2, sources=cfg.sources, trial=cfg.trial), tmp_path,
+                        resume=True, progress=False)
+    assert resumed["trial_git"] == sorted({"0" * 40, first["git"]})
+    assert "`0000000000`" in (tmp_path / "report.md").read_text()
 
 
 def test_killed_study_resumes_to_the_same_results(tmp_path):
