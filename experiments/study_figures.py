@@ -52,9 +52,9 @@ def _world_image(scene: str, seed: int):
     return img, extent, world
 
 
-def _short(source: str) -> str:
+def _short(source: str, sep: str = ":") -> str:
     kind, _, arg = source.partition(":")
-    return f"{kind}:{Path(arg).name}" if arg else kind
+    return f"{kind}{sep}{Path(arg).name}" if arg else kind
 
 
 def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
@@ -91,7 +91,8 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
             ax.set_axis_on()
             if col == 0:
                 k = sum(by_key[(source, t)]["outcome"] == "success" for t in trials if (source, t) in by_key)
-                ax.set_ylabel(f"{_short(source)}\n{k}/{len(trials)} success", fontsize=7)
+                label = _short(source, sep="\n")
+                ax.set_ylabel(f"{label}\n{k}/{len(trials)} success", fontsize=7)
     handles = [plt.Line2D([], [], color=c, label=o) for o, c in OUTCOME_COLOURS.items()]
     handles += [plt.Rectangle((0, 0), 1, 1, color=GLASS_RGB, label="glass (not in the known map)"),
                 plt.Rectangle((0, 0), 1, 1, color=WALL_RGB, label="known static map"),
