@@ -11,6 +11,7 @@ import io
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from experiments.io import atomic_write_bytes
 
@@ -46,9 +47,12 @@ def _world_image(scene: str, seed: int):
     glass = glass_map(world.model, sm)
     ny, nx = sm.occupied.shape
     extent = [sm.origin[0], sm.origin[0] + nx * sm.resolution, sm.origin[1], sm.origin[1] + ny * sm.resolution]
+    # A pane is one 5 cm cell thick; a small panel samples fewer pixels than cells, so
+    # glass is drawn two cells wider each side or it can vanish from the panel.
+    drawn_glass = ndimage.binary_dilation(glass.occupied, iterations=2)
     img = np.ones((ny, nx, 3))
+    img[drawn_glass & ~sm.occupied] = GLASS_RGB
     img[sm.occupied] = WALL_RGB
-    img[glass.occupied & ~sm.occupied] = GLASS_RGB
     return img, extent, world
 
 
@@ -66,8 +70,9 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
     by_key = {(r["source"], r["trial"]): r for r in rows}
     cols = min(MAX_COLUMNS, len(trials))
     bands = -(-len(trials) // cols)
-    fig, axes = plt.subplots(len(sources) * bands, cols, figsize=(1.9 * cols + 0.6, 1.55 * len(sources) * bands + 0.7),
-                             squeeze=False)
+    legend_rows = 1 if cols >= 6 else 2
+    fig, axes = plt.subplots(len(sources) * bands, cols, squeeze=False,
+                             figsize=(1.9 * cols + 0.6, 1.55 * len(sources) * bands + 0.45 + 0.25 * legend_rows))
     for ax in axes.flat:
         ax.set_axis_off()
     for j, trial in enumerate(trials):
@@ -94,13 +99,13 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
                 label = _short(source, sep="\n")
                 ax.set_ylabel(f"{label}\n{k}/{len(trials)} success", fontsize=7)
     handles = [plt.Line2D([], [], color=c, label=o) for o, c in OUTCOME_COLOURS.items()]
-    handles += [plt.Rectangle((0, 0), 1, 1, color=GLASS_RGB, label="glass (not in the known map)"),
+    handles += [plt.Rectangle((0, 0), 1, 1, color=GLASS_RGB, label="glass (not in the known map; drawn thicker)"),
                 plt.Rectangle((0, 0), 1, 1, color=WALL_RGB, label="known static map"),
                 plt.Line2D([], [], color="k", marker="^", ls="", label="start"),
                 plt.Line2D([], [], color="k", marker="*", ls="", label="goal")]
     fig.suptitle(f"{scene}: each trial on its own world, sources in rows", fontsize=9)
-    fig.legend(handles=handles, loc="lower center", ncol=8, fontsize=7)
-    fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1 - 0.25 / fig.get_figheight()))
+    fig.legend(handles=handles, loc="lower center", ncol=-(-len(handles) // legend_rows), fontsize=7)
+    fig.tight_layout(rect=(0, 0.25 * (legend_rows + 1) / fig.get_figheight(), 1, 1 - 0.25 / fig.get_figheight()))
     _save(fig, path)
 
 
