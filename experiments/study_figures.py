@@ -72,7 +72,7 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
     bands = -(-len(trials) // cols)
     legend_rows = 1 if cols >= 6 else 2
     fig, axes = plt.subplots(len(sources) * bands, cols, squeeze=False,
-                             figsize=(1.9 * cols + 0.6, 1.55 * len(sources) * bands + 0.45 + 0.25 * legend_rows))
+                             figsize=(1.9 * cols + 0.6, 1.8 * len(sources) * bands + 0.45 + 0.25 * legend_rows))
     for ax in axes.flat:
         ax.set_axis_off()
     for j, trial in enumerate(trials):
