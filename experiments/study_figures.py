@@ -71,8 +71,8 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
     cols = min(MAX_COLUMNS, len(trials))
     bands = -(-len(trials) // cols)
     legend_rows = 1 if cols >= 6 else 2
-    fig, axes = plt.subplots(len(sources) * bands, cols, squeeze=False,
-                             figsize=(1.9 * cols + 0.6, 1.8 * len(sources) * bands + 0.45 + 0.25 * legend_rows))
+    fig, axes = plt.subplots(len(sources) * bands, cols, squeeze=False, layout="constrained",
+                             figsize=(1.9 * cols + 0.6, 1.6 * len(sources) * bands + 0.45 + 0.25 * legend_rows))
     for ax in axes.flat:
         ax.set_axis_off()
     for j, trial in enumerate(trials):
@@ -104,8 +104,7 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
                 plt.Line2D([], [], color="k", marker="^", ls="", label="start"),
                 plt.Line2D([], [], color="k", marker="*", ls="", label="goal")]
     fig.suptitle(f"{scene}: each trial on its own world, sources in rows", fontsize=9)
-    fig.legend(handles=handles, loc="lower center", ncol=-(-len(handles) // legend_rows), fontsize=7)
-    fig.tight_layout(rect=(0, 0.25 * (legend_rows + 1) / fig.get_figheight(), 1, 1 - 0.25 / fig.get_figheight()))
+    fig.legend(handles=handles, loc="outside lower center", ncol=-(-len(handles) // legend_rows), fontsize=7)
     _save(fig, path)
 
 
