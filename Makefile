@@ -21,6 +21,11 @@ $(VENV)/.train: pyproject.toml $(VENV)/.runtime
 	$(BIN)/pip install -q -e '.[train,test,pbr]'
 	touch $@
 
+# The slow tests include a study on a local Ray cluster (the optional ray extra).
+$(VENV)/.ray: pyproject.toml $(VENV)/.train
+	$(BIN)/pip install -q -e '.[ray]'
+	touch $@
+
 install: $(VENV)/.runtime
 install-train: $(VENV)/.train
 
@@ -39,7 +44,7 @@ demo: $(VENV)/.runtime
 test: $(VENV)/.train llvm
 	$(BIN)/python -m pytest -q
 
-test-slow: $(VENV)/.train llvm
+test-slow: $(VENV)/.ray llvm
 	$(BIN)/python -m pytest -q -m slow
 
 clean:
