@@ -6,6 +6,7 @@ from pathlib import Path
 
 from experiments.io import atomic_write_bytes
 from experiments.study_figures import bar_figure, map_figure
+from experiments.trial import GAVE_UP
 
 PAPER = {"sensor": ("RealSense D435 (paper, real robot)", [5, 15, 10], 10.0),
          "student": ("OptiGeo (paper, real robot)", [70, 85, 80], 78.3)}
@@ -48,7 +49,12 @@ def write_report(out: Path, results: dict, rows: list[dict], cfg) -> None:
     for source, s in results["sources"].items():
         o = s["outcomes"]
         by = ", ".join(f"{k}: {v}" for k, v in sorted(s["collisions_by_class"].items())) or "-"
-        lines.append(f"| {source} | {o['success']} | {o['collision']} | {o['timeout']} | {o['error']} | {by} |")
+        gave_up = sum(r["source"] == source and r["outcome"] == "timeout" and r.get("detail") == GAVE_UP
+                      for r in rows)
+        timeout = f"{o['timeout']} ({gave_up} gave up)" if gave_up else str(o["timeout"])
+        lines.append(f"| {source} | {o['success']} | {o['collision']} | {timeout} | {o['error']} | {by} |")
+    lines += ["", "A timeout is a trial that did not reach the goal in the time limit; \"gave up\" counts "
+              "those that ended earlier because the navigator exhausted its recoveries."]
     lines += ["", "## Figures", "", "![success](success.png)", ""]
     lines += [f"![{f}]({f})" for f in figures]
     errors = [r for r in rows if r["outcome"] == "error"]

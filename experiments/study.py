@@ -151,12 +151,19 @@ def _ray_results(todo, address: str):
         import ray
     except ImportError:
         raise ValueError("--ray needs the ray extra: pip install -e '.[ray]'") from None
-    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-    task = ray.remote(_job)
-    pending = [task.remote(job) for job in todo]
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(ready[0])
+    connected_here = not ray.is_initialized()
+    if connected_here:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        task = ray.remote(_job)
+        pending = [task.remote(job) for job in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if connected_here:
+            # A driver left connected is killed when its cluster stops (`ray stop`).
+            ray.shutdown()
 
 
 def _run_jobs(todo, workers, log_path, done, progress, total, ray_address=None, commit="unknown") -> None:

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 OUTCOMES = ("success", "collision", "timeout", "error")
+GAVE_UP = "navigator gave up (recoveries exhausted)"  # the detail of a timeout that ended early
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,7 @@ def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: Tria
                 break
             if nav.status == "failed":
                 record.outcome = "timeout"
-                record.detail = "navigator gave up (recoveries exhausted)"
+                record.detail = GAVE_UP
                 break
             if sim.time >= cfg.time_limit:
                 record.outcome = "timeout"

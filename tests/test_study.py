@@ -13,7 +13,7 @@ import pytest
 from experiments.cli import main
 from experiments.stats import wilson_interval
 from experiments.study import StudyConfig, read_log, run_study
-from experiments.trial import TrialConfig
+from experiments.trial import GAVE_UP, TrialConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(scenes=("glass_partition",), trials=2, sources=("sensor", "oracle"),
@@ -50,6 +50,18 @@ def test_results_name_every_commit_that_ran_trials(tmp_path):
                         resume=True, progress=False)
     assert resumed["trial_git"] == sorted({"0" * 40, first["git"]})
     assert "`0000000000`" in (tmp_path / "report.md").read_text()
+
+
+def test_report_counts_the_timeouts_where_the_navigator_gave_up(tmp_path):
+    cfg = StudyConfig(scenes=("glass_partition",), trials=2, sources=("oracle",), trial=TrialConfig(time_limit=3.0))
+    run_study(cfg, tmp_path, progress=False)
+    log = tmp_path / "trials.jsonl"
+    rows = read_log(log)
+    assert [r["outcome"] for r in rows] == ["timeout", "timeout"]
+    rows[0]["detail"] = GAVE_UP
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    run_study(cfg, tmp_path, resume=True, progress=False)
+    assert "| oracle | 0 | 0 | 2 (1 gave up) | 0 |" in (tmp_path / "report.md").read_text()
 
 
 def test_killed_study_resumes_to_the_same_results(tmp_path):
