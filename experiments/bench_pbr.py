@@ -160,12 +160,10 @@ def run(args, extra_rows: Sequence[PbrTiming] = ()) -> int:
     spps = [check_spp(s) for s in _ints(args.spp, "--spp")]
     if args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
-    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+    from experiments.calibrate_args import scene_list
     from worlds import WORLDS
 
-    unknown_scenes = [s for s in scenes if s not in WORLDS] or ([] if scenes else ["(none given)"])
-    if unknown_scenes:
-        raise ValueError(f"--scenes {unknown_scenes}: expected world names from {sorted(WORLDS)}")
+    scenes = scene_list(args.scenes, WORLDS, "unknown world {s}")
     mi = import_mitsuba()
     wanted = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in wanted if v not in mi.variants()]

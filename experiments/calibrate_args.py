@@ -1,4 +1,4 @@
-"""Argument checks the calibrate-* commands share, run before any rendering."""
+"""Argument checks the calibrate-* and bench commands share, run before any rendering."""
 
 from __future__ import annotations
 
