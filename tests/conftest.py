@@ -10,7 +10,7 @@ def jit_variant() -> str:
     """The JIT Mitsuba variant the physically based sensors need; skips the test when
     Mitsuba is missing or only its scalar variants run here (no libLLVM 19)."""
     pytest.importorskip("mitsuba", reason="mitsuba not installed (pip install -e '.[pbr]')")
-    from sim.mitsuba_scene import choose_variant
+    from sim.mitsuba.scene import choose_variant
 
     variant = choose_variant()
     if variant.startswith("scalar"):

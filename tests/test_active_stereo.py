@@ -205,10 +205,10 @@ def test_d435_pbr_is_deterministic(glass_door):
                                        ({"seeds": 0}, "--seeds=0"),
                                        ({"scenes": "glass_door,moon"}, "unknown world 'moon'")])
 def test_calibrate_sensor_bad_input(kw, needle, tmp_path, command_args):
-    from experiments.cmd_calibrate_sensor import run
+    from experiments.commands.calibrate_sensor import run
 
     with pytest.raises(ValueError, match=needle):
-        run(command_args("experiments.cmd_calibrate_sensor", out=str(tmp_path), **kw))
+        run(command_args("experiments.commands.calibrate_sensor", out=str(tmp_path), **kw))
 
 
 def test_calibrate_sensor_cli_exit_code(tmp_path, capsys):
@@ -221,8 +221,8 @@ def test_calibrate_sensor_cli_exit_code(tmp_path, capsys):
 def test_fit_recovers_the_parametric_models_own_parameters():
     """Fitted to its own statistics under other parameters, the parametric sensor
     comes back to the parameters that made them (cheap synthetic frames)."""
-    from experiments.calibrate_sensor import FrameGroup, fit_parametric, mean_stats, measure_parametric
-    from experiments.calibration import SIM_RANGE
+    from experiments.calibration.fit import FrameGroup, fit_parametric, mean_stats, measure_parametric
+    from experiments.calibration.real import SIM_RANGE
     from sim.sensors import sensor_config
     from sim.sensors.synthetic import tabletop_glass_frame
 
@@ -242,9 +242,9 @@ def test_fit_recovers_the_parametric_models_own_parameters():
 def test_calibrate_sensor_end_to_end(tmp_path, capsys, jit_variant, command_args):
     import json
 
-    from experiments.cmd_calibrate_sensor import run
+    from experiments.commands.calibrate_sensor import run
 
-    assert run(command_args("experiments.cmd_calibrate_sensor", out=str(tmp_path), seeds=1,
+    assert run(command_args("experiments.commands.calibrate_sensor", out=str(tmp_path), seeds=1,
                             scenes="glass_door,tabletop_glassware")) == 0
     out = capsys.readouterr().out
     assert "pbr" in out and "before" in out and "after" in out and "real" in out
@@ -310,7 +310,7 @@ def test_glass_scatter_puts_the_pattern_on_the_glass(jit_variant):
 PBR_SWEEP = ("--sweep", "glass_scatter=0,0.05")
 
 def test_parse_sweep():
-    from experiments.cmd_calibrate_pbr import parse_sweep
+    from experiments.commands.calibrate_pbr import parse_sweep
 
     assert parse_sweep("glass_scatter=0,0.05") == ("glass_scatter", [0.0, 0.05])
     for bad in ("glass_scatter", "glass_scatter=", "=0.1", "glass_scatter=a,b"):
@@ -323,11 +323,11 @@ def test_parse_sweep():
                                        ({"sweep": "glass_scatter=0.1,0.9"}, "glass_scatter=0.9 outside"),
                                        ({"seeds": 0}, "--seeds=0")])
 def test_calibrate_pbr_bad_input_writes_nothing(kw, needle, tmp_path, command_args):
-    from experiments.cmd_calibrate_pbr import run
+    from experiments.commands.calibrate_pbr import run
 
     out = tmp_path / "out"
     with pytest.raises(ValueError, match=needle):
-        run(command_args("experiments.cmd_calibrate_pbr", PBR_SWEEP, out=str(out), **kw))
+        run(command_args("experiments.commands.calibrate_pbr", PBR_SWEEP, out=str(out), **kw))
     assert not out.exists()
 
 
@@ -342,9 +342,9 @@ def test_calibrate_pbr_cli_exit_code(tmp_path, capsys):
 def test_calibrate_pbr_end_to_end(tmp_path, capsys, jit_variant, command_args):
     import json
 
-    from experiments.cmd_calibrate_pbr import run
+    from experiments.commands.calibrate_pbr import run
 
-    assert run(command_args("experiments.cmd_calibrate_pbr", PBR_SWEEP, out=str(tmp_path), seeds=1)) == 0
+    assert run(command_args("experiments.commands.calibrate_pbr", PBR_SWEEP, out=str(tmp_path), seeds=1)) == 0
     out = capsys.readouterr().out
     assert "nearest the real frames: glass_scatter=" in out and "real mean" in out
     saved = json.loads((tmp_path / "calibrate_pbr.json").read_text())

@@ -15,8 +15,7 @@ from optigeo.data import MixtureSampler, TorchDepthDataset, sample_to_arrays
 from optigeo.geometry import project_points
 from optigeo.readers import Sample, SampleDataset, detect_layout, read_moge, write_moge
 
-CLEARGRASP = Path(__file__).resolve().parents[2] / "shared" / "data" / "cleargrasp-real-d435"
-needs_cleargrasp = pytest.mark.skipif(not CLEARGRASP.is_dir(), reason=f"sample data not at {CLEARGRASP}")
+CLEARGRASP = Path(__file__).resolve().parents[1] / "data" / "cleargrasp-real-d435"  # shipped in the repo
 
 
 def plane_depth(h: int, w: int, K: np.ndarray, a: float = 0.3, b: float = -0.2, c: float = 2.0) -> np.ndarray:
@@ -43,7 +42,6 @@ def make_frames(root: Path, n: int = 2, h: int = 60, w: int = 80) -> Path:
     return root
 
 
-@needs_cleargrasp
 def test_cleargrasp_reader_shapes_units_K():
     ds = SampleDataset(CLEARGRASP)
     assert ds.layout == "cleargrasp" and ds.names == ["000000080", "000000123", "000000130", "000000153"]

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.edge_range import DEPTH_BINS, View, format_table, parametric_depths, return_table
+from experiments.calibration.edge_range import DEPTH_BINS, View, format_table, parametric_depths, return_table
 from sim.sensors import sensor_config
 from sim.sensors.synthetic import region_frame
 
@@ -55,11 +55,11 @@ def test_edge_fading_shows_in_the_range_table():
                                        ({"set": ["glass_edge_rang=2"]}, "unknown SensorConfig field"),
                                        ({"against_set": ["glass_scater=0.1"]}, "unknown ActiveStereoConfig field")])
 def test_calibrate_range_bad_input_writes_nothing(kw, needle, tmp_path, command_args):
-    from experiments.cmd_calibrate_range import run
+    from experiments.commands.calibrate_range import run
 
     out = tmp_path / "out"
     with pytest.raises(ValueError, match=needle):
-        run(command_args("experiments.cmd_calibrate_range", out=str(out), **kw))
+        run(command_args("experiments.commands.calibrate_range", out=str(out), **kw))
     assert not out.exists()
 
 
@@ -71,9 +71,9 @@ def test_calibrate_range_cli_exit_code(tmp_path, capsys):
 
 
 def test_calibrate_range_end_to_end(tmp_path, capsys, jit_variant, command_args):
-    from experiments.cmd_calibrate_range import run
+    from experiments.commands.calibrate_range import run
 
-    assert run(command_args("experiments.cmd_calibrate_range", out=str(tmp_path), seeds=1, scenes="glass_door",
+    assert run(command_args("experiments.commands.calibrate_range", out=str(tmp_path), seeds=1, scenes="glass_door",
                             set=["glass_edge_range=inf"])) == 0
     out = capsys.readouterr().out
     assert "(1) d435-pbr, (2) d435, (3) glass_edge_range=inf" in out

@@ -14,8 +14,7 @@ from experiments.cli import main
 from optigeo import frames
 from optigeo.geometry import depth_to_points
 
-CLEARGRASP = Path(__file__).resolve().parents[2] / "shared" / "data" / "cleargrasp-real-d435"
-needs_cleargrasp = pytest.mark.skipif(not CLEARGRASP.is_dir(), reason=f"sample data not at {CLEARGRASP}")
+CLEARGRASP = Path(__file__).resolve().parents[1] / "data" / "cleargrasp-real-d435"  # shipped in the repo
 H, W = 64, 96
 K = np.array([[80.0, 0, 48.0], [0, 80.0, 32.0], [0, 0, 1]])
 
@@ -42,7 +41,6 @@ def run_eval(capsys, *args) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
-@needs_cleargrasp
 def test_sensor_baseline_on_cleargrasp(tmp_path, capsys):
     js = tmp_path / "res.json"
     code, out, _ = run_eval(capsys, "--model", "sensor", "--data", CLEARGRASP, "--json", js)
@@ -108,7 +106,6 @@ def test_checkpoint_model_runs(tmp_path, capsys):
     assert "AbsRel" in out and "(affine)" in out
 
 
-@needs_cleargrasp
 def test_bad_inputs_exit_2(tmp_path, capsys):
     ds = tmp_path / "cg"
     ds.mkdir()

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from experiments.gen_targeted import TargetedConfig, generate_targeted
+from experiments.datagen.gen_targeted import TargetedConfig, generate_targeted
 from optigeo.frames import read_frame, read_index
 from sim.camera import CameraSpec, pixel_rays
 from worlds.optics import CLASS_INDEX, geom_classes
@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # world seeds 14 and 15 each reject some candidate views (replaced to keep 8)
 SMALL = dict(subset="object", scenes=2, width=64, height=48, renderer="mujoco", seed=14)
 HAS_MITSUBA = (importlib.util.find_spec("mitsuba") is not None
-               and importlib.util.find_spec("sim.mitsuba_render") is not None)
+               and importlib.util.find_spec("sim.mitsuba.render") is not None)
 
 
 def _files(root: Path) -> dict[str, bytes]:

@@ -15,8 +15,8 @@ pytest.importorskip("mitsuba", reason="the pbr extra (pip install -e '.[pbr]') i
 from experiments.cli import main  # noqa: E402
 from optigeo.frames import read_frame  # noqa: E402
 from sim.camera import CameraSpec  # noqa: E402
-from sim.mitsuba_render import MitsubaRenderer  # noqa: E402
-from sim.mitsuba_scene import choose_variant, load_mitsuba, load_scene, scene_dict  # noqa: E402
+from sim.mitsuba.render import MitsubaRenderer  # noqa: E402
+from sim.mitsuba.scene import choose_variant, load_mitsuba, load_scene, scene_dict  # noqa: E402
 from sim.render import MujocoRenderer  # noqa: E402
 from worlds import STUDY_WORLDS, build_world  # noqa: E402
 from worlds.optics import CLASS_INDEX, GROUP_MIRROR, GROUP_TRANSPARENT  # noqa: E402
@@ -228,7 +228,7 @@ def test_render_command_bad_spp_exit_2(tmp_path, capsys, argv, message):
 
 
 def test_variant_falls_back_to_scalar_without_a_working_llvm(monkeypatch):
-    import sim.mitsuba_variant as mv
+    import sim.mitsuba.variant as mv
 
     monkeypatch.setattr(mv, "_llvm_library", lambda: None)
     assert mv.choose_variant.__wrapped__() == "scalar_rgb"
@@ -239,7 +239,7 @@ def test_variant_falls_back_to_scalar_without_a_working_llvm(monkeypatch):
 
 
 def test_bsdf_override_no_lights_and_set_bsdf():
-    from sim.mitsuba_scene import EMITTER_KEYS, set_bsdf
+    from sim.mitsuba.scene import EMITTER_KEYS, set_bsdf
 
     model = tiny_world()
     data = mujoco.MjData(model)

@@ -346,7 +346,7 @@ def test_custom_callable_contract_violations(fn, match, custom_module):
 
 def test_planners_imports_no_sim_stack():
     root = Path(__file__).resolve().parents[1]
-    code = ("import sys, planners, planners.depth_sources, planners.navigator, planners.bench; "
+    code = ("import sys, planners, planners.depth_sources, planners.navigator, planners.costmap, planners.global_planner; "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('mujoco', 'sim', 'worlds', 'torch')); "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)

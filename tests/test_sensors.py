@@ -405,7 +405,7 @@ def test_d435_on_rendered_glass_door():
 
 
 def _study_rows(seeds):
-    from experiments.calibration import study_rows
+    from experiments.calibration.real import study_rows
     from worlds import STUDY_WORLDS
 
     return study_rows(STUDY_WORLDS, seeds, "d435")
@@ -413,7 +413,7 @@ def _study_rows(seeds):
 
 def test_study_scene_acceptance_few_seeds():
     """d435 on the rendered study scenes (views[0] and a closer view), seeds 0-1."""
-    from experiments.calibration import format_study
+    from experiments.calibration.real import format_study
 
     rows = _study_rows(range(2))
     assert {r["scene"] for r in rows} == {"glass_door", "glass_partition", "glass_obstacles"}
@@ -423,7 +423,7 @@ def test_study_scene_acceptance_few_seeds():
 
 @pytest.mark.slow
 def test_study_scene_acceptance_seeds_0_to_9():
-    from experiments.calibration import format_study
+    from experiments.calibration.real import format_study
 
     rows = _study_rows(range(10))
     assert len(rows) == 6 and all(r["frames"] == 10 for r in rows)
@@ -432,11 +432,9 @@ def test_study_scene_acceptance_seeds_0_to_9():
 
 def test_tabletop_calibration_in_real_range():
     """Simulated d435 on every view of 3 tabletop_glassware worlds vs the 4 real ClearGrasp frames."""
-    from experiments.calibration import REAL_DIR, compare, format_table, real_stats, sim_stats
-    from experiments.cmd_calibrate_real import world_frames
+    from experiments.calibration.real import REAL_DIR, compare, format_table, real_stats, sim_stats
+    from experiments.commands.calibrate_real import world_frames
 
-    if not REAL_DIR.is_dir():
-        pytest.skip(f"real ClearGrasp frames not found at {REAL_DIR}")
     frames = world_frames(3, 0)
     sensor = DepthSensor(sensor_config("d435"))
     depths = [sensor.measure(f, np.random.default_rng([0, i, 0x5E45])) for i, f in enumerate(frames)]

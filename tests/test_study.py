@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from experiments.cli import main
-from experiments.stats import wilson_interval
-from experiments.study import StudyConfig, read_log, run_study
-from experiments.trial import GAVE_UP, TrialConfig
+from experiments.study.stats import wilson_interval
+from experiments.study.runner import StudyConfig, read_log, run_study
+from experiments.study.trial import GAVE_UP, TrialConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(scenes=("glass_partition",), trials=2, sources=("sensor", "oracle"),

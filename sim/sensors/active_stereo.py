@@ -66,7 +66,7 @@ class ActiveStereoSensor:
     Args:
         cfg: its parameters (`pbr_config("d435-pbr")`).
         variant: Mitsuba variant, a JIT one (llvm_ad_rgb, cuda_*); default
-            `sim.mitsuba_scene.choose_variant()`.
+            `sim.mitsuba.scene.choose_variant()`.
 
     Raises:
         ValueError: cfg is not an ActiveStereoConfig.
@@ -165,7 +165,7 @@ class ActiveStereoSensor:
         return out[0], out[1]
 
     def _mitsuba(self):
-        from sim.mitsuba_scene import choose_variant, load_mitsuba
+        from sim.mitsuba.scene import choose_variant, load_mitsuba
 
         mi = load_mitsuba(self._variant or choose_variant())
         if mi.variant().startswith("scalar"):

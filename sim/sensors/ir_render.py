@@ -1,6 +1,6 @@
 """The IR world an active-stereo camera sees, rendered with Mitsuba.
 
-Starting from the converted world (`sim.mitsuba_scene.scene_dict`, no lights):
+Starting from the converted world (`sim.mitsuba.scene.scene_dict`, no lights):
 - every opaque geom becomes a grey diffuse reflector with its NIR albedo
   (`ir_albedo`: a compressed map of the visible luminance. NIR reflectance is not
   the visible colour - most dyes are transparent in NIR, so indoor paints, wood
@@ -29,7 +29,7 @@ _OPAQUE = CLASS_INDEX["opaque"]
 def ir_albedo(model, lo: float, hi: float) -> np.ndarray:
     """(ngeom,) NIR albedo lo + (hi - lo) * Y, Y the linear (Rec. 709) luminance of each
     geom's visible colour (rgba times its texture's mean, when it has one)."""
-    from sim.mitsuba_scene import geom_rgba, srgb_to_linear, texture_id, texture_image
+    from sim.mitsuba.scene import geom_rgba, srgb_to_linear, texture_id, texture_image
 
     lum_w = np.array([0.2126, 0.7152, 0.0722])
     textures: dict[int, float] = {}
@@ -52,7 +52,7 @@ def projector_dict(baseline: float, hfov_deg: float, T_world_cam: np.ndarray, pa
     Measured: a texel of value v gives irradiance pi * power * v at 1 m on its axis."""
     import mitsuba as mi
 
-    from sim.mitsuba_scene import mitsuba_camera_to_world
+    from sim.mitsuba.scene import mitsuba_camera_to_world
 
     T = np.array(T_world_cam, dtype=np.float64)
     T[:3, 3] = T[:3, 3] + 0.5 * baseline * T[:3, 0]
@@ -65,7 +65,7 @@ def projector_dict(baseline: float, hfov_deg: float, T_world_cam: np.ndarray, pa
 def ir_sensor(T_world_cam: np.ndarray, K: np.ndarray, width: int, height: int, spp: int) -> dict:
     """An IR imager: the converter's exact-K camera with stratified (multi-jitter) samples,
     which integrate the dots' pixel coverage with less noise than independent ones."""
-    from sim.mitsuba_scene import sensor_dict
+    from sim.mitsuba.scene import sensor_dict
 
     sensor = sensor_dict(T_world_cam, K, width, height, spp=spp)
     sensor["sampler"] = {"type": "multijitter", "sample_count": int(spp)}
@@ -84,7 +84,7 @@ def ir_scene(model, data, cfg, T_left: np.ndarray, T_right: np.ndarray, K: np.nd
     Returns:
         (mitsuba Scene, left Sensor, right Sensor).
     """
-    from sim.mitsuba_scene import load_scene, scene_dict, set_bsdf
+    from sim.mitsuba.scene import load_scene, scene_dict, set_bsdf
     from sim.sensors.ir_integrator import register
     from worlds.optics import geom_classes
 
