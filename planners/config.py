@@ -8,7 +8,8 @@ circumscribed radii) are properties, never stored.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
+from typing import Callable, Mapping
 
 
 def _check(obj: object, name: str, lo: float, hi: float, *, lo_open: bool = False, integer: bool = False) -> None:
@@ -196,3 +197,58 @@ class NavConfig:
             v = getattr(self, f.name)
             out[f.name] = {g.name: getattr(v, g.name) for g in fields(v)} if hasattr(v, "__dataclass_fields__") else v
         return out
+
+
+def _legacy() -> NavConfig:
+    """The stack as the studies up to the Nav2 profile ran it (one rolling window, 2 Hz
+    replanning, clearing by missing returns, velocity-scaled lookahead)."""
+    return NavConfig()
+
+
+# profile name -> factory of its NavConfig
+NAV_PROFILES: dict[str, Callable[[], NavConfig]] = {"legacy": _legacy}
+DEFAULT_NAV_PROFILE = "legacy"
+
+
+def nav_config(profile: str = DEFAULT_NAV_PROFILE, overrides: Mapping[str, float | bool] | None = None) -> NavConfig:
+    """A profile's NavConfig with `overrides` applied.
+
+    Keys are `section.field` (`costmap.min_obstacle_height`) or a field name that only one
+    section has (`min_obstacle_height`), or a top-level field (`xy_goal_tolerance`).
+    Raises ValueError naming an unknown profile or key (with the valid ones) or a bad value.
+    """
+    if profile not in NAV_PROFILES:
+        raise ValueError(f"unknown navigation profile {profile!r}; expected one of {sorted(NAV_PROFILES)}")
+    cfg = NAV_PROFILES[profile]()
+    by_section: dict[str, dict] = {}
+    top: dict = {}
+    for key, value in (overrides or {}).items():
+        section, name = _resolve_key(cfg, key)
+        current = getattr(cfg if section is None else getattr(cfg, section), name)
+        if type(current) is int and isinstance(value, float) and value.is_integer():
+            value = int(value)  # command-line numbers arrive as floats
+        if section is None:
+            top[name] = value
+        else:
+            by_section.setdefault(section, {})[name] = value
+    changes = {s: replace(getattr(cfg, s), **kv) for s, kv in by_section.items()}
+    return replace(cfg, **changes, **top)
+
+
+def _resolve_key(cfg: NavConfig, key: str) -> tuple[str | None, str]:
+    sections = {f.name: getattr(cfg, f.name) for f in fields(cfg) if hasattr(getattr(cfg, f.name), "__dataclass_fields__")}
+    top = [f.name for f in fields(cfg) if f.name not in sections]
+    valid = sorted(f"{s}.{g.name}" for s, v in sections.items() for g in fields(v)) + top
+    section, dot, name = key.rpartition(".")
+    if dot:
+        if section in sections and name in {g.name for g in fields(sections[section])}:
+            return section, name
+        raise ValueError(f"unknown navigation parameter {key!r}; expected one of {valid}")
+    if key in top:
+        return None, key
+    owners = [s for s, v in sections.items() if key in {g.name for g in fields(v)}]
+    if len(owners) == 1:
+        return owners[0], key
+    if owners:
+        raise ValueError(f"navigation parameter {key!r} is ambiguous; use one of {[f'{s}.{key}' for s in owners]}")
+    raise ValueError(f"unknown navigation parameter {key!r}; expected one of {valid}")

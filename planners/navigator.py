@@ -77,14 +77,21 @@ class Navigator:
         self.costmap.update((pose.x, pose.y), depth, K, T_world_cam)
         if self.status != "running":
             return STOP
-        if math.hypot(self.goal[0] - pose.x, self.goal[1] - pose.y) <= self.cfg.xy_goal_tolerance:
-            self._finish(t, "succeeded", "goal reached")
+        if self.check_goal(t, pose):
             return STOP
         grid = self.costmap.grid
         if self._progress is None:
             self._progress = (t, pose.x, pose.y)
         cmd = self._recover(t, pose, grid) if self._active is not None else self._navigate(t, pose, grid)
         return self._limit(cmd, dt)
+
+    def check_goal(self, t: float, pose: tuple[float, float, float]) -> bool:
+        """The goal checker (Nav2's SimpleGoalChecker, xy only): a running navigation within
+        `xy_goal_tolerance` of the goal succeeds. The one success rule of a trial."""
+        if self.status == "running" and math.hypot(self.goal[0] - pose[0],
+                                                   self.goal[1] - pose[1]) <= self.cfg.xy_goal_tolerance:
+            self._finish(float(t), "succeeded", "goal reached")
+        return self.status == "succeeded"
 
     def debug(self) -> NavDebug:
         """Current costmap, path and state for visualisation."""

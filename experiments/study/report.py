@@ -31,7 +31,7 @@ def write_report(out: Path, results: dict, rows: list[dict], cfg) -> None:
     lines = ["# Closed-loop navigation study", "",
              f"{cfg.trials} trials per scene, world seeds shared by every source; sensor preset "
              f"`{cfg.trial.sensor}`, time limit {cfg.trial.time_limit:.0f} s, goal tolerance "
-             f"{cfg.trial.goal_tolerance} m. Trials run at git "
+             f"{cfg.trial.nav.xy_goal_tolerance} m. Trials run at git "
              + ", ".join(f"`{_short_commit(g)}`" for g in results["trial_git"]) + ".", "",
              "## Success rate (as the paper's Table tab:robot_success)", "",
              "| Method | " + " | ".join(scenes) + " | Avg. | 95% CI (Wilson) | SPL |",

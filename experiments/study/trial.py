@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+from planners.config import NavConfig
 
 OUTCOMES = ("success", "collision", "timeout", "error")
 GAVE_UP = "navigator gave up (recoveries exhausted)"  # the detail of a timeout that ended early
@@ -25,7 +26,8 @@ class TrialConfig:
         time_limit: a trial that has not reached the goal by then is a timeout.
         control_rate: controller rate (Hz). perception_rate: depth frames per second
             fed to the costmap (Nav2 local costmap update rate).
-        goal_tolerance: success radius (m).
+        nav: the navigation stack (`planners.config.NavConfig`); its goal checker's
+            `xy_goal_tolerance` is the success radius.
         path_sample: seconds between recorded trajectory points.
     """
 
@@ -37,8 +39,8 @@ class TrialConfig:
     time_limit: float = 90.0
     control_rate: float = 10.0
     perception_rate: float = 5.0
-    goal_tolerance: float = 0.25
     path_sample: float = 0.5
+    nav: NavConfig = field(default_factory=NavConfig)
 
     def __post_init__(self):
         if not 1.0 <= self.time_limit <= 3600.0:
@@ -47,8 +49,8 @@ class TrialConfig:
             raise ValueError(f"control_rate={self.control_rate!r} out of range 1..100 Hz")
         if not 0.5 <= self.perception_rate <= self.control_rate:
             raise ValueError(f"perception_rate={self.perception_rate!r} out of range 0.5..control_rate Hz")
-        if not 0.05 <= self.goal_tolerance <= 2.0:
-            raise ValueError(f"goal_tolerance={self.goal_tolerance!r} out of range 0.05..2 m")
+        if not isinstance(self.nav, NavConfig):
+            raise ValueError(f"nav: expected planners.config.NavConfig, got {type(self.nav).__name__}")
 
     def sensor_config(self):
         """The robot camera's sensor config: the preset with the overrides applied
@@ -100,73 +102,46 @@ def run_trial(scene: str, trial: int, source_spec: str, cfg: TrialConfig, base_s
 
 
 def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: TrialConfig, video_path) -> None:
-    from planners.depth_sources import make_depth_source
-    from planners.navigator import Navigator
-    from planners.types import Obs
-    from planners.config import NavConfig
-    from sim.camera import CameraSpec
-    from sim.simulator import Simulator
-    from worlds import build_world
-    from worlds.static_map import footprint_map
+    from experiments.study.episode import Episode
 
-    from experiments.study.geodesic import shortest_path_length
-
-    world = build_world(scene, seed)
-    source = make_depth_source(source_spec)
-    sim = Simulator(world, cfg.sensor_config(), CameraSpec(cfg.width, cfg.height, cfg.fovy_deg), seed=seed)
-    nav = Navigator(NavConfig(), world.static_map, world.goal)
-    video = _Video(video_path, sim) if video_path else None
-    truth = footprint_map(world.model)  # every class, glass included: the world as it is
-    record.shortest_path = round(shortest_path_length(
-        truth.occupied, truth.origin, truth.resolution, world.start[:2], world.goal,
-        clearance=sim.robot_cfg.width / 2), 4)
+    episode = Episode(scene, seed, source_spec, cfg)
+    video = _Video(video_path) if video_path else None
+    record.shortest_path = round(episode.shortest_path(), 4)
+    nav = episode.nav
     try:
-        dt = 1.0 / cfg.control_rate
-        frame_every = max(1, round(cfg.control_rate / cfg.perception_rate))
-        sample_every = max(1, round(cfg.path_sample / dt))
-        pose = sim.pose
+        sample_every = max(1, round(cfg.path_sample / episode.dt))
+        pose = episode.pose
         record.path.append([round(pose[0], 3), round(pose[1], 3)])
-        travelled = 0.0
-        step = 0
         while True:
-            depth = K = T = None
-            if step % frame_every == 0:
-                obs = sim.observe()
-                frame = obs.frame
-                depth = source(Obs(frame.rgb, obs.sensor_depth, frame.depth, frame.K))
-                K, T = frame.K, frame.T_world_cam
-                if video:
-                    video.add(obs, depth, nav)
-            cmd = nav.step(sim.time, sim.pose, depth, K, T)
-            collision = sim.step(cmd.vx, cmd.wz, dt)
-            new = sim.pose
-            travelled += math.hypot(new[0] - pose[0], new[1] - pose[1])
-            pose = new
-            step += 1
-            if step % sample_every == 0:
+            depth, K, T = episode.perceive()
+            if video and depth is not None:
+                video.add(episode.last_observation, depth, nav)
+            collision = episode.advance(episode.navigate(depth, K, T))
+            pose = episode.pose
+            if episode.steps % sample_every == 0:
                 record.path.append([round(pose[0], 3), round(pose[1], 3)])
             if collision is not None:
                 record.outcome = "collision"
                 record.collided_with = collision.geom
                 record.collided_class = collision.optical_class
                 break
-            if math.hypot(pose[0] - world.goal[0], pose[1] - world.goal[1]) <= cfg.goal_tolerance:
+            if nav.status == "succeeded":
                 record.outcome = "success"
                 break
             if nav.status == "failed":
                 record.outcome = "timeout"
                 record.detail = GAVE_UP
                 break
-            if sim.time >= cfg.time_limit:
+            if episode.time >= cfg.time_limit:
                 record.outcome = "timeout"
                 break
         record.path.append([round(pose[0], 3), round(pose[1], 3)])
-        record.path_length = round(travelled, 4)
-        record.time_s = round(sim.time, 4)
+        record.path_length = round(episode.travelled, 4)
+        record.time_s = round(episode.time, 4)
         if record.outcome == "success" and np.isfinite(record.shortest_path):
             record.spl = round(record.shortest_path / max(record.path_length, record.shortest_path), 4)
     finally:
-        sim.close()
+        episode.close()
         if video:
             video.close()
 
@@ -174,7 +149,7 @@ def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: Tria
 class _Video:
     """MP4 of a trial: RGB | sensor depth | depth used | costmap with path."""
 
-    def __init__(self, path: str, sim):
+    def __init__(self, path: str):
         import cv2
 
         self.path = path
