@@ -18,14 +18,12 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from sim.camera import CameraSpec, cv_from_mj, mj_pose_from_cv, pixel_rays  # noqa: E402
-from sim.frame import Frame  # noqa: E402
-from worlds.optics import CLASS_INDEX, GROUP_ROBOT, geom_classes  # noqa: E402
+from sim.camera import CameraSpec, cv_from_mj, mj_pose_from_cv, pixel_rays
+from sim.frame import Frame
+from worlds.optics import CLASS_INDEX, GROUP_ROBOT, geom_classes
 
 
 def _preload_triton() -> None:

@@ -1,8 +1,6 @@
-import os
-
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import sim  # noqa: F401  (sets the MUJOCO_GL=egl default before any test module imports mujoco)
 
 
 @pytest.fixture(scope="session")
