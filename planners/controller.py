@@ -83,11 +83,10 @@ def _carrot(path: np.ndarray, start: int, robot: np.ndarray, lookahead: float) -
     return robot + p + min(max(t, 0.0), 1.0) * dq
 
 
-class RegulatedPurePursuit:
-    """Stateless RPP on a path; `compute` returns a ControlResult."""
+class FootprintChecker:
+    """Collision test of the filled rectangular footprint on a cost grid (recoveries, RPP)."""
 
     def __init__(self, cfg: NavConfig) -> None:
-        self.cfg = cfg
         r = cfg.robot
         self.footprint = footprint_points(r.footprint_length, r.footprint_width, cfg.costmap.resolution / 2)
 
@@ -96,10 +95,23 @@ class RegulatedPurePursuit:
         cost = footprint_cost(grid, self.footprint, poses)
         return bool(np.any((cost >= LETHAL_OBSTACLE)))
 
-    def compute(self, pose: Pose2D, path: np.ndarray, grid: CostGrid, speed: Command) -> ControlResult:
+
+class RegulatedPurePursuit(FootprintChecker):
+    """Stateless RPP on a path; `compute` returns a ControlResult."""
+
+    def __init__(self, cfg: NavConfig) -> None:
+        super().__init__(cfg)
+        self.cfg = cfg
+
+    def reset(self) -> None:
+        """RPP keeps no state between steps."""
+
+    def compute(self, pose: Pose2D, path: np.ndarray, grid: CostGrid, speed: Command,
+                period: float | None = None) -> ControlResult:
         """Command for `pose` following `path` (N, 2) world metres, N >= 1.
 
-        speed: the current command (sets the lookahead when velocity scaling is on).
+        speed: the current command (sets the lookahead when velocity scaling is on);
+        period: the control period (unused: RPP is stateless).
         """
         c, rob = self.cfg.controller, self.cfg.robot
         xy = np.array([pose.x, pose.y])

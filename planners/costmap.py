@@ -1,4 +1,6 @@
-"""Layered costmap: static layer (known map) + obstacle layer (rolling window) + inflation.
+"""Layered costmap: static layer (known map) + obstacle layer (rolling window) + inflation,
+the legacy single costmap that feeds both planner and controller (Nav2's two costmaps
+are in planners/nav2_costmap.py and share the cost grid and inflation law below).
 
 The combined grid covers the static map's extent on its cell lattice; cells outside
 it read as lethal. Costs follow Nav2 (0 free ... 252, 253 inscribed, 254 lethal).
@@ -110,20 +112,34 @@ class LayeredCostmap:
         self.obstacles = ObstacleLayer(c, self.origin)
         self._grid: CostGrid | None = None
 
-    def update(self, robot_xy: tuple[float, float], depth: np.ndarray | None = None,
-               K: np.ndarray | None = None, T_world_cam: np.ndarray | None = None) -> None:
-        """Re-centre the obstacle window on the robot and, given a depth image, mark/clear."""
-        self.obstacles.recentre(float(robot_xy[0]), float(robot_xy[1]))
+    def update(self, robot_pose: tuple[float, ...], depth: np.ndarray | None = None,
+               K: np.ndarray | None = None, T_world_cam: np.ndarray | None = None, t: float | None = None) -> None:
+        """Re-centre the obstacle window on the robot ((x, y) or (x, y, yaw)) and, given a
+        depth image, mark/clear; every call is an update (`t` is accepted and unused).
+        Footprint clearing, when enabled, needs the yaw."""
+        self.obstacles.recentre(float(robot_pose[0]), float(robot_pose[1]))
         if depth is not None:
             if K is None or T_world_cam is None:
                 raise ValueError("LayeredCostmap.update: depth given without K and T_world_cam")
             self.obstacles.update(depth, K, T_world_cam)
+        if self.cfg.costmap.footprint_clearing_enabled and len(robot_pose) > 2:
+            r = self.cfg.robot
+            self.obstacles.clear_footprint(tuple(float(v) for v in robot_pose[:3]), r.footprint_length,
+                                           r.footprint_width)
         self._grid = None
 
     def clear(self) -> None:
         """Reset the obstacle layer (the static layer stays)."""
         self.obstacles.clear()
         self._grid = None
+
+    def clear_local(self) -> None:
+        """The controller's costmap is this one: same as `clear`."""
+        self.clear()
+
+    def clear_global(self) -> None:
+        """The planner's costmap is this one: same as `clear`."""
+        self.clear()
 
     def window_bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the obstacle window, metres."""
@@ -137,6 +153,15 @@ class LayeredCostmap:
         if self._grid is None:
             self._grid = CostGrid(self._combine(), self.origin, self.resolution)
         return self._grid
+
+    @property
+    def controller_grid(self) -> CostGrid:
+        """The controller's costmap: the same combined grid."""
+        return self.grid
+
+    def debug_grid(self) -> CostGrid:
+        """The grid to display: the combined grid."""
+        return self.grid
 
     def _combine(self) -> np.ndarray:
         dist = self._static_dist.copy()

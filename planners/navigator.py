@@ -1,12 +1,15 @@
-"""The Navigator: costmap update, replanning, Regulated Pure Pursuit and recoveries.
+"""The Navigator: costmap update, replanning, the local controller and recoveries.
 
 A simplified Nav2 `navigate_to_pose_w_replanning_and_recovery` tree, ticked once per
 `step` with the sim time passed in (never the wall clock):
 
-- replan at `expected_planner_frequency` and at once when the remaining path crosses
-  a cell of cost >= 253; a planning failure first clears the costmap and retries on
-  the next step (fresh depth), then counts as a failure;
-- follow the path with RPP; an imminent collision first clears the costmap once per
+- costmaps: the legacy single costmap, or Nav2's local (controller, recoveries) and
+  global (planner) costmaps when `local_costmap.enabled`;
+- replan at `replan_frequency` and, with `replan_when_blocked`, at once when the
+  remaining path crosses a cell of cost >= 253; a planning failure first clears the
+  (global) costmap and retries on the next step, then counts as a failure;
+- follow the path with the local controller (`local_controller`: RPP or MPPI); an
+  imminent collision (MPPI: no valid control) first clears the (local) costmap once per
   attempt, then counts as a failure; so does no progress (progress checker);
 - each failure runs the next recovery round-robin (clear, spin, wait, back up); after
   `number_of_retries` recoveries the next failure ends the run as "failed";
@@ -21,29 +24,38 @@ import math
 import numpy as np
 
 from planners.config import NavConfig
-from planners.controller import RegulatedPurePursuit
-from planners.costmap import CostGrid, LayeredCostmap
+from planners.controller import FootprintChecker, RegulatedPurePursuit
+from planners.costmap import LayeredCostmap
 from planners.global_planner import path_blocked, plan
+from planners.mppi import MPPIController
+from planners.nav2_costmap import Nav2Costmaps
 from planners.recovery import BEHAVIOURS, STOP
 from planners.types import Command, NavDebug, OccupancyMap, Pose2D, Status
 
+# NavConfig.local_controller -> factory(cfg, seed)
+CONTROLLERS = {"rpp": lambda cfg, seed: RegulatedPurePursuit(cfg), "mppi": MPPIController}
+
 
 class Navigator:
-    """Navigate to `goal` (x, y) metres on `static_map` (see planners.types.OccupancyMap)."""
+    """Navigate to `goal` (x, y) metres on `static_map` (see planners.types.OccupancyMap).
 
-    def __init__(self, cfg: NavConfig, static_map: OccupancyMap, goal: tuple[float, float]) -> None:
+    seed: of the local controller's random sampling (MPPI); the same seed and inputs give
+    bit-identical commands."""
+
+    def __init__(self, cfg: NavConfig, static_map: OccupancyMap, goal: tuple[float, float], seed: int = 0) -> None:
         if not isinstance(cfg, NavConfig):
             raise ValueError(f"cfg: expected NavConfig, got {type(cfg).__name__}")
         self.cfg = cfg
-        self.costmap = LayeredCostmap(cfg, static_map)
+        self.costmap = Nav2Costmaps(cfg, static_map) if cfg.local_costmap.enabled else LayeredCostmap(cfg, static_map)
         gx, gy = (float(v) for v in goal)
         r, c = self.costmap_grid_cell(gx, gy)
         ny, nx = self.costmap.static.shape
         if not (0 <= r < ny and 0 <= c < nx) or not (math.isfinite(gx) and math.isfinite(gy)):
             raise ValueError(f"goal: ({gx}, {gy}) is outside the static map extent")
         self.goal = (gx, gy)
-        self.controller = RegulatedPurePursuit(cfg)
-        self.behaviours = [b(cfg, self.controller, self.costmap.clear) for b in BEHAVIOURS]
+        self.controller = CONTROLLERS[cfg.local_controller](cfg, int(seed))
+        self.checker = FootprintChecker(cfg)
+        self.behaviours = [b(cfg, self.checker, self.costmap.clear) for b in BEHAVIOURS]
         self.status: Status = "running"
         self.path: np.ndarray | None = None
         self.recoveries = 0
@@ -55,6 +67,7 @@ class Navigator:
         self._ctrl_retry_used = False
         self._last_plan_t = -math.inf
         self._t_prev: float | None = None
+        self._dt = 1.0 / cfg.controller.controller_frequency
         self._cmd = STOP
         self._progress: tuple[float, float, float] | None = None  # (t, x, y)
 
@@ -72,17 +85,16 @@ class Navigator:
         if self._t_prev is not None and t < self._t_prev:
             raise ValueError(f"t: {t} is earlier than the previous step's {self._t_prev}; time must not go back")
         dt = t - self._t_prev if self._t_prev is not None else 1.0 / self.cfg.controller.controller_frequency
-        self._t_prev = t
+        self._t_prev, self._dt = t, dt
         pose = Pose2D(*(float(v) for v in pose))
-        self.costmap.update((pose.x, pose.y), depth, K, T_world_cam)
+        self.costmap.update((pose.x, pose.y, pose.yaw), depth, K, T_world_cam, t=t)
         if self.status != "running":
             return STOP
         if self.check_goal(t, pose):
             return STOP
-        grid = self.costmap.grid
         if self._progress is None:
             self._progress = (t, pose.x, pose.y)
-        cmd = self._recover(t, pose, grid) if self._active is not None else self._navigate(t, pose, grid)
+        cmd = self._recover(t, pose) if self._active is not None else self._navigate(t, pose)
         return self._limit(cmd, dt)
 
     def check_goal(self, t: float, pose: tuple[float, float, float]) -> bool:
@@ -95,7 +107,7 @@ class Navigator:
 
     def debug(self) -> NavDebug:
         """Current costmap, path and state for visualisation."""
-        g = self.costmap.grid
+        g = self.costmap.debug_grid()
         path = self.path if self.path is not None else np.zeros((0, 2))
         behaviour = self._active.name if self._active is not None else "navigate"
         return NavDebug(g.costs.copy(), g.origin, g.resolution, path.copy(), self.costmap.window_bounds(),
@@ -103,26 +115,26 @@ class Navigator:
 
     # ------------------------------------------------------------------ internals
 
-    def _navigate(self, t: float, pose: Pose2D, grid: CostGrid) -> Command:
+    def _navigate(self, t: float, pose: Pose2D) -> Command:
         p = self.cfg.planner
-        due = self.path is None or t - self._last_plan_t >= 1.0 / p.expected_planner_frequency
-        if not due and p.replan_when_blocked and path_blocked(grid, self.path):
+        due = self.path is None or t - self._last_plan_t >= 1.0 / p.replan_frequency
+        if not due and p.replan_when_blocked and path_blocked(self.costmap.grid, self.path):
             due = True
             self.events.append((t, "path blocked"))
         if due:
-            result = plan(grid, (pose.x, pose.y), self.goal, p.cost_travel_multiplier)
+            result = plan(self.costmap.grid, (pose.x, pose.y), self.goal, p.cost_travel_multiplier)
             self._last_plan_t = t
             if result.path is None:
                 self.path = None
                 if not self._plan_retry_used:
                     self._plan_retry_used = True
-                    self.costmap.clear()
+                    self.costmap.clear_global()
                     self.events.append((t, f"plan failed ({result.reason}); cleared costmap"))
                     return STOP
                 return self._fail(t, pose, f"plan failed: {result.reason}")
             self._plan_retry_used = False
             self.path = result.path
-        ctrl = self.controller.compute(pose, self.path, grid, self._cmd)
+        ctrl = self.controller.compute(pose, self.path, self.costmap.controller_grid, self._cmd, period=self._dt)
         self.path = self.path[ctrl.closest:]
         t0, x0, y0 = self._progress
         rec = self.cfg.recovery
@@ -133,7 +145,7 @@ class Navigator:
         if ctrl.collision:
             if not self._ctrl_retry_used:
                 self._ctrl_retry_used = True
-                self.costmap.clear()
+                self.costmap.clear_local()
                 self.events.append((t, "collision ahead; cleared costmap"))
                 return STOP
             return self._fail(t, pose, "collision ahead")
@@ -154,8 +166,8 @@ class Navigator:
         self.events.append((t, f"start {self._active.name}"))
         self._active.start(t, pose)
 
-    def _recover(self, t: float, pose: Pose2D, grid: CostGrid) -> Command:
-        cmd, state = self._active.step(t, pose, grid)
+    def _recover(self, t: float, pose: Pose2D) -> Command:
+        cmd, state = self._active.step(t, pose, self.costmap.controller_grid)
         if state == "running":
             return cmd
         self.events.append((t, f"{self._active.name} {state}"))
@@ -163,6 +175,7 @@ class Navigator:
         if state == "succeeded":
             self._active, self.path = None, None
             self._ctrl_retry_used = self._plan_retry_used = False
+            self.controller.reset()
             self._progress = (t, pose.x, pose.y)
             return STOP
         self._rr_failed += 1

@@ -1,26 +1,36 @@
-"""Obstacle layer of a rolling window: marking from depth points and ray-trace clearing.
+"""Obstacle layers: the legacy rolling window (`ObstacleLayer`) and Nav2's 2D obstacle
+layer on a fixed grid (`Nav2ObstacleLayer`, the global costmap's).
 
-Per update (Nav2 ObstacleLayer semantics, all vectorised):
+Legacy `ObstacleLayer`, per update (all vectorised):
 1. clear: every sampled pixel ray clears the cells along its floor projection from
    the sensor to its end, the end being the nearest of: the return (end cell kept,
    as Nav2's raytraceLine), `raytrace_max_range` horizontally, where the ray meets
    the floor (z = 0 in the world), or where it leaves the top of the obstacle band
    (`max_obstacle_height`). Rays with no return (0.0 / non-finite) clear too when
    `clear_missing_returns` is set, so a glass pane that leaks the background or
-   returns nothing gets its cells cleared - faithfully, as a real stack would.
+   returns nothing gets its cells cleared (Nav2 does not: see planners/observation.py;
+   `clear_out_of_band` off keeps rays to out-of-band returns from clearing).
 2. mark: returns with min_obstacle_height <= z <= max_obstacle_height and 3D range
    in [obstacle_min_range, obstacle_max_range) become lethal. Marks win over clears.
 
 Rays sharing an azimuth (within 0.25 deg) clear the union of their segments, which
 is the longest one, so only that ray is traced; this keeps an update at ~ms scale.
+
+`Nav2ObstacleLayer` follows nav2_costmap_2d ObstacleLayer exactly: clear along the
+integer Bresenham line from the sensor's cell to each clearing point's cell (end cell
+included, cut at raytrace_max_range), then mark, then free the footprint.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from planners.config import CostmapConfig
+from planners.observation import Observation
 from planners.pointcloud import RayCache, check_camera
+from planners.raytrace import bresenham, footprint_cells
 
 AZIMUTH_BIN = np.deg2rad(0.25)  # rad, clearing rays are merged per bin of this width
 
@@ -83,7 +93,12 @@ class ObstacleLayer:
         d = depth[::cfg.pixel_stride, ::cfg.pixel_stride].ravel().astype(np.float64)
         valid = np.isfinite(d) & (d > 0)
         win = np.array(self.origin)
-        self._clear(o, g, d, valid, win)
+        skip = None
+        if not cfg.clear_out_of_band:  # rays to valid returns outside the band do not clear
+            with np.errstate(invalid="ignore"):
+                z_all = o[2] + d * g.rays[:, 2]
+            skip = valid & ~((z_all >= cfg.min_obstacle_height) & (z_all <= cfg.max_obstacle_height))
+        self._clear(o, g, d, valid, win, skip)
         dv = d[valid]
         z = o[2] + dv * g.rays[valid, 2]
         r2 = dv * dv * g.norm2[valid]
@@ -109,7 +124,13 @@ class ObstacleLayer:
         g.yaw = yaw
         return g
 
-    def _clear(self, o: np.ndarray, g: "_RayGeometry", d: np.ndarray, valid: np.ndarray, win: np.ndarray) -> None:
+    def clear_footprint(self, pose: tuple[float, float, float], length: float, width: float) -> None:
+        """Free the window cells under the footprint at `pose` (Nav2 footprint clearing)."""
+        rows, cols = footprint_cells(pose, length, width, self.origin, self.res, self.grid.shape)
+        self.grid[rows, cols] = False
+
+    def _clear(self, o: np.ndarray, g: "_RayGeometry", d: np.ndarray, valid: np.ndarray, win: np.ndarray,
+               skip: np.ndarray | None = None) -> None:
         cfg, res = self.cfg, self.res
         if cfg.raytrace_max_range <= 0 or g.n_bins == 0:
             return
@@ -122,6 +143,8 @@ class ObstacleLayer:
         extent = np.maximum(np.minimum(s_ret, s_geom), 0.0) * g.h  # horizontal metres
         if not cfg.clear_missing_returns:
             extent[~valid] = 0.0
+        if skip is not None:
+            extent[skip] = 0.0
         # Along one azimuth the union of the 2D segments is the longest one: per bin
         # of AZIMUTH_BIN keep the longest extent (exclusive or not), along the bin's
         # mean direction (its rays are < 1.5 cm apart at 3 m).
@@ -147,6 +170,70 @@ class ObstacleLayer:
         ok &= ~(at_end & excl[:, None])
         ok &= (cols >= 0) & (cols < self.n) & (rows >= 0) & (rows < self.n)
         self.grid[rows[ok], cols[ok]] = False
+
+
+class Nav2ObstacleLayer:
+    """nav2_costmap_2d ObstacleLayer on a fixed (ny, nx) grid with lower-left corner `origin`:
+    a boolean lethal grid, cleared and marked by `Observation`s (planners/observation.py)."""
+
+    def __init__(self, cfg: CostmapConfig, shape: tuple[int, int], origin: tuple[float, float]) -> None:
+        self.cfg = cfg
+        self.res = cfg.resolution
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.grid = np.zeros(shape, dtype=bool)
+
+    def clear(self) -> None:
+        """Forget every obstacle (ClearEntireCostmap)."""
+        self.grid[:] = False
+
+    def update(self, obs: Observation) -> None:
+        """raytraceFreespace for every clearing point, then mark (updateBounds order)."""
+        ny, nx = self.grid.shape
+        x0, y0 = self.origin
+        ox, oy = float(obs.origin[0]), float(obs.origin[1])
+        start = (math.floor((ox - x0) / self.res), math.floor((oy - y0) / self.res))
+        if 0 <= start[0] < nx and 0 <= start[1] < ny and len(obs.clear):
+            ends = self._clip_to_map(ox, oy, obs.clear[:, 0].copy(), obs.clear[:, 1].copy())
+            max_cells = max(0.0, math.ceil(self.cfg.raytrace_max_range / self.res))  # cellDistance
+            cells, _ = bresenham(np.array(start), ends, max_cells)
+            self.grid[cells[:, 1], cells[:, 0]] = False
+        col = np.floor((obs.mark[:, 0] - x0) / self.res).astype(np.int64)
+        row = np.floor((obs.mark[:, 1] - y0) / self.res).astype(np.int64)
+        inside = (col >= 0) & (col < nx) & (row >= 0) & (row < ny)
+        self.grid[row[inside], col[inside]] = True
+
+    def clear_footprint(self, pose: tuple[float, float, float], length: float, width: float) -> None:
+        """Free the cells under the footprint at `pose` (updateCosts' setConvexPolygonCost)."""
+        rows, cols = footprint_cells(pose, length, width, self.origin, self.res, self.grid.shape)
+        self.grid[rows, cols] = False
+
+    def _clip_to_map(self, ox: float, oy: float, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
+        """Unique end cells (U, 2) = (col, row) of the rays, each clipped to the map as
+        ObstacleLayer::raytraceFreespace does (points that still fall outside are dropped).
+        Lines from one start to one end cell visit the same cells, so duplicates go."""
+        ny, nx = self.grid.shape
+        x0, y0 = self.origin
+        x1, y1 = x0 + nx * self.res, y0 + ny * self.res
+        a, b = wx - ox, wy - oy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = wx < x0
+            wy = np.where(m, oy + b * (x0 - ox) / a, wy)
+            wx = np.where(m, x0, wx)
+            m = wy < y0
+            wx = np.where(m, ox + a * (y0 - oy) / b, wx)
+            wy = np.where(m, y0, wy)
+            m = wx > x1
+            wy = np.where(m, oy + b * (x1 - ox) / a, wy)
+            wx = np.where(m, x1 - 0.001, wx)
+            m = wy > y1
+            wx = np.where(m, ox + a * (y1 - oy) / b, wx)
+            wy = np.where(m, y1 - 0.001, wy)
+        ok = (wx >= x0) & (wy >= y0)
+        col = ((wx[ok] - x0) / self.res).astype(np.int64)  # (int) truncation, as worldToMap
+        row = ((wy[ok] - y0) / self.res).astype(np.int64)
+        keep = (col < nx) & (row < ny)
+        flat = np.unique(row[keep] * nx + col[keep])
+        return np.stack([flat % nx, flat // nx], axis=1)
 
 
 class _RayGeometry:

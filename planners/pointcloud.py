@@ -23,11 +23,11 @@ def check_camera(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> N
         raise ValueError(f"T_world_cam: expected shape (4, 4), got {np.shape(T_world_cam)}")
 
 
-def pixel_rays(K: np.ndarray, shape: tuple[int, int], stride: int = 1) -> np.ndarray:
-    """Camera-frame rays with z = 1 for every `stride`-th pixel, row-major.
+def strided_pixel_rays(K: np.ndarray, shape: tuple[int, int], stride: int = 1) -> np.ndarray:
+    """Camera-frame rays with z = 1 of every `stride`-th pixel, flattened row-major.
 
     Returns (N, 3) float64 with N = ceil(H / stride) * ceil(W / stride); a pixel of
-    depth z sits at z * ray.
+    depth z sits at z * ray. (sim.camera.pixel_rays gives every pixel as (H, W, 3).)
     """
     h, w = shape
     v = np.arange(0, h, stride, dtype=np.float64) + 0.5
@@ -40,7 +40,7 @@ def pixel_rays(K: np.ndarray, shape: tuple[int, int], stride: int = 1) -> np.nda
 def depth_to_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stride: int = 1) -> np.ndarray:
     """World points (M, 3) metres of the valid (finite, > 0) pixels of every `stride`-th pixel."""
     check_camera(depth, K, T_world_cam)
-    rays = pixel_rays(K, depth.shape, stride)
+    rays = strided_pixel_rays(K, depth.shape, stride)
     d = depth[::stride, ::stride].ravel().astype(np.float64)
     ok = np.isfinite(d) & (d > 0)
     T = np.asarray(T_world_cam, dtype=np.float64)
@@ -48,16 +48,16 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, s
 
 
 class RayCache:
-    """Caches `pixel_rays` for the last (K, shape, stride) so a fixed camera pays once."""
+    """Caches `strided_pixel_rays` for the last (K, shape, stride) so a fixed camera pays once."""
 
     def __init__(self) -> None:
         self._key: tuple | None = None
         self._rays: np.ndarray | None = None
 
     def get(self, K: np.ndarray, shape: tuple[int, int], stride: int) -> np.ndarray:
-        """(N, 3) rays of `pixel_rays(K, shape, stride)`."""
+        """(N, 3) rays of `strided_pixel_rays(K, shape, stride)`."""
         key = (np.asarray(K, dtype=np.float64).tobytes(), tuple(shape), stride)
         if key != self._key:
-            self._rays = pixel_rays(K, shape, stride)
+            self._rays = strided_pixel_rays(K, shape, stride)
             self._key = key
         return self._rays

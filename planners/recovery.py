@@ -1,5 +1,5 @@
 """Recovery behaviours of Nav2's default tree, run round-robin by the Navigator:
-clear costmaps, spin 1.57 rad, wait 5 s, back up 0.30 m at 0.15 m/s.
+clear costmaps, spin 1.57 rad, wait 5 s, back up 0.30 m at `backup_speed` (RecoveryConfig).
 
 Each behaviour is a small state machine driven by sim time: `start(t, pose)` then
 `step(t, pose, grid) -> (Command, state)` with state "running", "succeeded" or
@@ -15,7 +15,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from planners.config import NavConfig
-from planners.controller import RegulatedPurePursuit, project_arc
+from planners.controller import FootprintChecker, project_arc
 from planners.costmap import CostGrid
 from planners.types import Command, Pose2D
 
@@ -28,7 +28,7 @@ class ClearCostmaps:
 
     name = "clear_costmaps"
 
-    def __init__(self, cfg: NavConfig, checker: RegulatedPurePursuit, clear: Callable[[], None]) -> None:
+    def __init__(self, cfg: NavConfig, checker: FootprintChecker, clear: Callable[[], None]) -> None:
         self._clear = clear
 
     def start(self, t: float, pose: Pose2D) -> None:
@@ -43,7 +43,7 @@ class Spin:
 
     name = "spin"
 
-    def __init__(self, cfg: NavConfig, checker: RegulatedPurePursuit, clear: Callable[[], None]) -> None:
+    def __init__(self, cfg: NavConfig, checker: FootprintChecker, clear: Callable[[], None]) -> None:
         self.r, self.checker = cfg.recovery, checker
 
     def start(self, t: float, pose: Pose2D) -> None:
@@ -71,7 +71,7 @@ class Wait:
 
     name = "wait"
 
-    def __init__(self, cfg: NavConfig, checker: RegulatedPurePursuit, clear: Callable[[], None]) -> None:
+    def __init__(self, cfg: NavConfig, checker: FootprintChecker, clear: Callable[[], None]) -> None:
         self.duration = cfg.recovery.wait_duration
 
     def start(self, t: float, pose: Pose2D) -> None:
@@ -86,7 +86,7 @@ class BackUp:
 
     name = "backup"
 
-    def __init__(self, cfg: NavConfig, checker: RegulatedPurePursuit, clear: Callable[[], None]) -> None:
+    def __init__(self, cfg: NavConfig, checker: FootprintChecker, clear: Callable[[], None]) -> None:
         self.r, self.checker, self.res = cfg.recovery, checker, cfg.costmap.resolution
 
     def start(self, t: float, pose: Pose2D) -> None:
