@@ -1,6 +1,11 @@
-"""The frame format of DESIGN.md, numpy only: one folder per frame.
+"""The frame format of docs/frame-format.md, numpy only: one folder per frame.
 
-    rgb.png  depth.npy  [sensor_depth.npy]  masks.npz  meta.json  [world.xml]
+    rgb.png  depth.npy  [sensor_depth.npy]  [depth_truth.npy]  masks.npz  meta.json  [world.xml]
+
+depth.npy is the training label (its meta "label_type" says what it is: the
+rendered truth, sensor depth with 0.0 = no return, a rehabilitated label with
+0.0 = unknown); depth_truth.npy is the clean truth kept beside a label so the
+label can be scored (+inf = no surface).
 
 Writes are atomic (a temporary sibling folder renamed into place), so an
 interrupted run never leaves half a frame.
@@ -34,6 +39,7 @@ class FrameRecord:
     sensor_depth: np.ndarray | None  # (H, W) float32 metres
     masks: dict[str, np.ndarray]  # name -> (H, W) bool
     meta: dict
+    depth_truth: np.ndarray | None = None  # (H, W) float32 metres, +inf = no surface
 
     @property
     def K(self) -> np.ndarray:
@@ -54,7 +60,8 @@ def _check_K(K, where: str) -> np.ndarray:
 def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray,
                 meta: dict, sensor_depth: np.ndarray | None = None,
                 masks: dict[str, np.ndarray] | None = None, world_xml: str | None = None,
-                T_world_cam: np.ndarray | None = None, extra_files: dict[str, bytes] | None = None) -> Path:
+                T_world_cam: np.ndarray | None = None, extra_files: dict[str, bytes] | None = None,
+                depth_truth: np.ndarray | None = None) -> Path:
     """Write one frame folder atomically and return its path.
 
     Args:
@@ -64,6 +71,8 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
             renderer, sensor, label_type, ...); K/width/height/T_world_cam are filled in.
         sensor_depth: (H, W) float32, 0.0 = no return. masks: name -> (H, W) bool.
         extra_files: more files to place in the folder (name -> bytes), e.g. preview.png.
+        depth_truth: (H, W) float32 clean truth, +inf = no surface, kept beside the
+            label (depth_truth.npy) so the label can be scored.
     """
     out_dir = Path(out_dir)
     rgb = np.asarray(rgb)
@@ -79,6 +88,11 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
         sensor_depth = np.asarray(sensor_depth, dtype=np.float32)
         if sensor_depth.shape != (h, w) or not np.all(np.isfinite(sensor_depth)):
             raise ValueError("sensor_depth must be finite (H, W) with 0.0 = no return")
+    if depth_truth is not None:
+        depth_truth = np.asarray(depth_truth, dtype=np.float32)
+        if depth_truth.shape != (h, w) or np.isnan(depth_truth).any():
+            raise ValueError(f"depth_truth must be (H, W) = {(h, w)} without NaN (+inf = no surface), "
+                             f"got shape {depth_truth.shape}")
     label_type = meta.get("label_type", "synthetic")
     if label_type not in LABEL_TYPES:
         raise ValueError(f"label_type {label_type!r} not one of {LABEL_TYPES}")
@@ -94,6 +108,8 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
         np.save(tmp / "depth.npy", depth)
         if sensor_depth is not None:
             np.save(tmp / "sensor_depth.npy", sensor_depth)
+        if depth_truth is not None:
+            np.save(tmp / "depth_truth.npy", depth_truth)
         masks = masks or {}
         np.savez_compressed(tmp / "masks.npz", **{k: np.asarray(v, bool) for k, v in masks.items()})
         (tmp / "meta.json").write_text(json.dumps(full_meta, indent=2, sort_keys=True) + "\n")
@@ -120,6 +136,14 @@ def _require(path: Path) -> Path:
     return path
 
 
+def _load_array(path: Path) -> np.ndarray:
+    """A float32 .npy array; ValueError naming the file when it is not one."""
+    try:
+        return np.load(path, allow_pickle=False).astype(np.float32, copy=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise ValueError(f"{path}: not a readable .npy array ({exc})") from None
+
+
 def read_frame(frame_dir: str | os.PathLike) -> FrameRecord:
     """Read and validate one frame folder.
 
@@ -143,14 +167,19 @@ def read_frame(frame_dir: str | os.PathLike) -> FrameRecord:
     if bgr is None:
         raise ValueError(f"{d / 'rgb.png'}: not a readable image")
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    depth = np.load(_require(d / "depth.npy")).astype(np.float32, copy=False)
+    depth = _load_array(_require(d / "depth.npy"))
     if depth.shape != rgb.shape[:2]:
         raise ValueError(f"{d / 'depth.npy'}: shape {depth.shape} does not match rgb.png {rgb.shape[:2]}")
     sensor = None
     if (d / "sensor_depth.npy").is_file():
-        sensor = np.load(d / "sensor_depth.npy").astype(np.float32, copy=False)
+        sensor = _load_array(d / "sensor_depth.npy")
         if sensor.shape != depth.shape:
             raise ValueError(f"{d / 'sensor_depth.npy'}: shape {sensor.shape} does not match depth {depth.shape}")
+    truth = None
+    if (d / "depth_truth.npy").is_file():
+        truth = _load_array(d / "depth_truth.npy")
+        if truth.shape != depth.shape:
+            raise ValueError(f"{d / 'depth_truth.npy'}: shape {truth.shape} does not match depth {depth.shape}")
     masks = {}
     if (d / "masks.npz").is_file():
         with np.load(d / "masks.npz") as z:
@@ -158,7 +187,7 @@ def read_frame(frame_dir: str | os.PathLike) -> FrameRecord:
         for k, v in masks.items():
             if v.shape != depth.shape:
                 raise ValueError(f"{d / 'masks.npz'}: mask {k!r} shape {v.shape} does not match depth {depth.shape}")
-    return FrameRecord(d, rgb, depth, sensor, masks, meta)
+    return FrameRecord(d, rgb, depth, sensor, masks, meta, truth)
 
 
 def write_index(dataset_dir: str | os.PathLike, names: list[str]) -> None:

@@ -7,7 +7,16 @@ per-sample (B,) loss, and is finite with zero gradient on empty masks.
 Terms: global affine-invariant point loss (1/z weights, alignment at 48x48),
 multi-scale local sphere-patch losses (levels 4/16/64, i.e. alpha = 1/4,
 1/16, 1/64; alignment 24/12/6; 16/256/4096 patches), normal, edge and mask
-losses; ``total_loss`` combines them with the label-type weight table.
+losses, and a metric scale loss for models with a scale head (MoGe-2 style);
+``total_loss`` combines them with the label-type weight table.
+
+Normal and edge terms follow MoGe's reference normalisation: angles clamped to
+[1, 90] deg (normal) / [0.1, 90] deg (edge), Huber-smoothed at 3 deg, and the
+sums divided by 4 * max(H, W) (four triangle normals per quad) and
+2 * max(H, W) (two edge directions). Without it the edge term is ~500x
+heavier at 192x256 and dominates the total even on millimetre noise. The
+means run over valid pixels (MoGe averages over all pixels; identical on
+dense labels).
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ class TermWeights:
     normal: float = 0.1
     edge: float = 1.0
     mask: float = 0.1
+    metric: float = 1.0  # metric scale loss; used only by models with a scale head
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
@@ -51,13 +61,20 @@ class TermWeights:
 # Suppl. eq. (relative_weights_sup). "sensor" (raw depth-sensor labels) is treated like
 # lidar (coarse only); "rehabilitated" (aligned teacher depth, dense but teacher-smoothed)
 # like sfm. These two mappings are our choice; the paper only lists the first three.
+# The last column (metric scale, MoGe-2) is on for labels in metres (simulated
+# synthetic, lidar, sensor, and rehabilitated labels aligned to a sensor) and off
+# for sfm, whose scale is arbitrary.
 DEFAULT_WEIGHTS: Mapping[str, TermWeights] = MappingProxyType({
-    "synthetic": TermWeights(1, 1, 1, 1, 0.1, 1, 0.1),
-    "sfm": TermWeights(1, 1, 1, 0, 0.1, 1, 0.1),
-    "lidar": TermWeights(1, 1, 0, 0, 0, 0, 0),
-    "sensor": TermWeights(1, 1, 0, 0, 0, 0, 0),
-    "rehabilitated": TermWeights(1, 1, 1, 0, 0.1, 1, 0.1),
+    "synthetic": TermWeights(1, 1, 1, 1, 0.1, 1, 0.1, 1),
+    "sfm": TermWeights(1, 1, 1, 0, 0.1, 1, 0.1, 0),
+    "lidar": TermWeights(1, 1, 0, 0, 0, 0, 0, 1),
+    "sensor": TermWeights(1, 1, 0, 0, 0, 0, 0, 1),
+    "rehabilitated": TermWeights(1, 1, 1, 0, 0.1, 1, 0.1, 1),
 })
+# MoGe's angle clamps (radians): below the floor the gradient is zero (noise tolerance),
+# above 90 deg a reversed vector costs what a perpendicular one does.
+NORMAL_ANGLE_RANGE = (math.radians(1.0), math.radians(90.0))
+EDGE_ANGLE_RANGE = (math.radians(0.1), math.radians(90.0))
 
 
 @dataclass(frozen=True)
@@ -178,12 +195,21 @@ def global_loss(pred: Tensor, gt: Tensor, mask: Tensor, cfg: LossConfig) -> tupl
     return loss, torch.where(ok, s, torch.zeros_like(s)).detach()
 
 
+def patch_radius(z: Tensor, focal: Tensor | float, height: int, width: int, level: int) -> Tensor:
+    """Sphere radius of a level-`level` patch (suppl. eq. radius_sup), metres.
+
+    r = alpha * z * sqrt(W^2 + H^2) / (2 f) with alpha = 1 / level; z (any shape)
+    the anchor depth in metres, focal in pixels (broadcast against z).
+    """
+    return z * math.hypot(height, width) / (2.0 * focal * level)
+
+
 def local_loss(pred: Tensor, gt: Tensor, mask: Tensor, focal: Tensor, level: int, cfg: LossConfig,
                global_scale: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
     """Sphere-patch loss of one level (suppl. eq. local_loss_sup), per sample (B,).
 
-    Anchors are drawn uniformly from valid pixels; patch radius
-    r_j = z_j * sqrt(W^2 + H^2) / (2 f level); focal (B,) in pixels.
+    Anchors are drawn uniformly from valid pixels; patch radius `patch_radius`;
+    focal (B,) in pixels. Each point's error is weighted by 1/z_i.
     """
     if level not in LEVELS:
         raise ValueError(f"level: {level!r}; valid: {', '.join(map(str, LEVELS))}")
@@ -208,7 +234,7 @@ def local_loss(pred: Tensor, gt: Tensor, mask: Tensor, focal: Tensor, level: int
     bidx = torch.arange(B, device=dev)[:, None, None]
     gp, pp, mp = gt.flatten(1, 2)[bidx, flat], pred.flatten(1, 2)[bidx, flat], m.flatten(1)[bidx, flat]
     ga = gt.flatten(1, 2)[torch.arange(B, device=dev)[:, None], anchor]                 # (B, P, 3)
-    radius = ga[..., 2] * diag / (2.0 * focal[:, None] * level)                         # (B, P)
+    radius = patch_radius(ga[..., 2], focal[:, None], H, W, level)                      # (B, P)
     pm = inside & mp & ((gp - ga[:, :, None]).norm(dim=-1) <= radius[..., None])
     pm &= m.flatten(1).gather(1, anchor)[..., None]
     # Alignment on a res x res sub-grid of the window.
@@ -229,38 +255,82 @@ def local_loss(pred: Tensor, gt: Tensor, mask: Tensor, focal: Tensor, level: int
     return _masked_mean(per_patch, valid, (1,))
 
 
+def _clamped_angle_loss(a: Tensor, b: Tensor, angle_range: tuple[float, float], beta: float) -> Tensor:
+    return _smooth(_angle(a, b).clamp(*angle_range), beta)
+
+
 def normal_loss(pred: Tensor, gt: Tensor, mask: Tensor, beta_deg: float = 3.0) -> Tensor:
-    """Mean Huber-smoothed angle (rad) between quad normals (suppl. eq. normal_loss_sup), (B,)."""
+    """Normal consistency (suppl. eq. normal_loss_sup, MoGe's normalisation), (B,).
+
+    Each pixel quad gives four triangle normals (one per corner, from its two
+    neighbours in the quad); a triangle counts when its three corners are valid.
+    Per triangle kind: mean over valid triangles of smooth(clamp(angle, 1..90 deg));
+    the four means are summed and divided by 4 * max(H, W).
+    """
     m, gt = _prepare(gt, mask)
+    H, W = pred.shape[1:3]
+    beta = math.radians(beta_deg)
 
-    def quad_normals(p: Tensor) -> Tensor:
-        return torch.linalg.cross(p[:, 1:, 1:] - p[:, :-1, :-1], p[:, 1:, :-1] - p[:, :-1, 1:], dim=-1)
+    def corners(x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        return x[:, :-1, :-1], x[:, :-1, 1:], x[:, 1:, 1:], x[:, 1:, :-1]   # clockwise from top-left
 
-    mq = m[:, 1:, 1:] & m[:, :-1, :-1] & m[:, 1:, :-1] & m[:, :-1, 1:]
-    ang = _angle(quad_normals(pred), quad_normals(gt))
-    return _masked_mean(_smooth(ang, math.radians(beta_deg)), mq, (1, 2))
+    cp, cg, cm = corners(pred), corners(gt), corners(m)
+    total = pred.new_zeros(pred.shape[0])
+    for k in range(4):  # corner k with its clockwise (k+1) and counter-clockwise (k-1) neighbours
+        nxt, prv = (k + 1) % 4, (k - 1) % 4
+        n_pred = torch.linalg.cross(cp[nxt] - cp[k], cp[prv] - cp[k], dim=-1)
+        n_gt = torch.linalg.cross(cg[nxt] - cg[k], cg[prv] - cg[k], dim=-1)
+        tri = cm[k] & cm[nxt] & cm[prv]
+        total = total + _masked_mean(_clamped_angle_loss(n_pred, n_gt, NORMAL_ANGLE_RANGE, beta), tri, (1, 2))
+    return total / (4 * max(H, W))
 
 
 def edge_loss(pred: Tensor, gt: Tensor, mask: Tensor, beta_deg: float = 3.0) -> Tensor:
-    """Angle between neighbour difference vectors, horizontal + vertical (suppl. eq. edge_loss_sup), (B,)."""
+    """Edge-direction loss (suppl. eq. edge_loss_sup, MoGe's normalisation), (B,).
+
+    Mean over valid neighbour pairs of smooth(clamp(angle, 0.1..90 deg)) between
+    predicted and true difference vectors, horizontal plus vertical, divided by
+    2 * max(H, W).
+    """
     m, gt = _prepare(gt, mask)
+    H, W = pred.shape[1:3]
     beta = math.radians(beta_deg)
     mx = m[:, :, :-1] & m[:, :, 1:]
     my = m[:, :-1] & m[:, 1:]
-    lx = _smooth(_angle(pred[:, :, :-1] - pred[:, :, 1:], gt[:, :, :-1] - gt[:, :, 1:]), beta)
-    ly = _smooth(_angle(pred[:, :-1] - pred[:, 1:], gt[:, :-1] - gt[:, 1:]), beta)
-    return _masked_mean(lx, mx, (1, 2)) + _masked_mean(ly, my, (1, 2))
+    lx = _clamped_angle_loss(pred[:, :, :-1] - pred[:, :, 1:], gt[:, :, :-1] - gt[:, :, 1:], EDGE_ANGLE_RANGE, beta)
+    ly = _clamped_angle_loss(pred[:, :-1] - pred[:, 1:], gt[:, :-1] - gt[:, 1:], EDGE_ANGLE_RANGE, beta)
+    return (_masked_mean(lx, mx, (1, 2)) + _masked_mean(ly, my, (1, 2))) / (2 * max(H, W))
 
 
-def mask_loss(logits: Tensor, target: Tensor, known: Tensor | None = None, kind: str = "bce") -> Tensor:
-    """Reliability-mask loss, (B,): BCE on logits or L2 on sigmoid (suppl. eq. mask_loss_sup)."""
-    y = target.float()
+def mask_loss(logits: Tensor, positive: Tensor, negative: Tensor, kind: str = "bce") -> Tensor:
+    """Reliability-mask loss on known pixels only (suppl. eq. mask_loss_sup), (B,).
+
+    positive: (B, H, W) the label has geometry; negative: the label says "no
+    surface" (sky, +inf). Pixels that are neither (holes: NaN, 0 = no return)
+    are unknown and ignored, so a sparse label never teaches "nothing here".
+    kind: "bce" on logits, or "l2" on sigmoid probabilities (the paper's form).
+    """
+    pos, neg = positive.bool(), negative.bool() & ~positive.bool()
+    y = pos.float()
     kinds = {"bce": lambda: F.binary_cross_entropy_with_logits(logits, y, reduction="none"),
              "l2": lambda: (torch.sigmoid(logits) - y).square()}
     if kind not in kinds:
         raise ValueError(f"mask loss kind: {kind!r}; valid: {', '.join(kinds)}")
-    k = torch.ones_like(y, dtype=torch.bool) if known is None else known.bool()
-    return _masked_mean(kinds[kind](), k, (1, 2))
+    return _masked_mean(kinds[kind](), pos | neg, (1, 2))
+
+
+def metric_scale_loss(log_scale: Tensor, global_scale: Tensor) -> Tensor:
+    """MoGe-2 metric scale loss: squared log error of the predicted scale, (B,).
+
+    log_scale: (B,) the scale head's output; the predicted points already carry
+    exp(log_scale). global_scale: (B,) the global alignment scale s* of those
+    points to the label (0 = alignment failed: loss 0). The target log-scale is
+    log(s*) + log_scale (detached), i.e. the scale that makes s* = 1, so only the
+    scale head is pulled, by log(s*) per step.
+    """
+    valid = global_scale > 0
+    target = torch.where(valid, global_scale.clamp_min(1e-12).log(), 0.0) + log_scale.detach()
+    return torch.where(valid, (log_scale - target).square(), torch.zeros_like(log_scale))
 
 
 def _focal_from(focal_or_K: Tensor | float, B: int, device: torch.device) -> Tensor:
@@ -275,18 +345,25 @@ def _focal_from(focal_or_K: Tensor | float, B: int, device: torch.device) -> Ten
 
 def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor, gt_mask: Tensor,
                label_type: str | Sequence[str], focal_or_K: Tensor | float, cfg: LossConfig = LossConfig(),
-               generator: torch.Generator | None = None, mask_known: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
-    """Label-type weighted OptiGeo objective (suppl. eq. loss_relative_sup).
+               generator: torch.Generator | None = None, gt_sky: Tensor | None = None,
+               log_scale: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
+    """Label-type weighted OptiGeo objective (suppl. eq. loss_relative_sup), plus the metric term.
 
     pred_points, gt_points (B, H, W, 3); pred_mask_logits, gt_mask (B, H, W);
     label_type: one name or one per sample; focal_or_K: focal in pixels (scalar
-    or (B,)) or K ((3, 3) or (B, 3, 3)); mask_known: pixels where the mask target
-    is known (default all). Returns (scalar loss, {term: batch-mean, detached}).
+    or (B,)) or K ((3, 3) or (B, 3, 3)); gt_sky (B, H, W): the label says "no
+    surface" there (the mask loss's negatives; None = the labels have none);
+    log_scale (B,): a metric model's scale-head output (None = no metric term).
+    Returns (scalar loss, {term: batch-mean, detached}).
     """
     B, H, W, _ = pred_points.shape
     if gt_points.shape != pred_points.shape or gt_mask.shape != (B, H, W) or pred_mask_logits.shape != (B, H, W):
         raise ValueError(f"total_loss: shapes pred {tuple(pred_points.shape)}, logits {tuple(pred_mask_logits.shape)}, "
                          f"gt {tuple(gt_points.shape)}, mask {tuple(gt_mask.shape)} do not match (B,H,W,3)/(B,H,W)")
+    if gt_sky is not None and gt_sky.shape != (B, H, W):
+        raise ValueError(f"total_loss: gt_sky shape {tuple(gt_sky.shape)} is not (B, H, W) = {(B, H, W)}")
+    if log_scale is not None and log_scale.shape != (B,):
+        raise ValueError(f"total_loss: log_scale shape {tuple(log_scale.shape)} is not (B,) = {(B,)}")
     types = [label_type] * B if isinstance(label_type, str) else list(label_type)
     if len(types) != B:
         raise ValueError(f"label_type: got {len(types)} names for a batch of {B}")
@@ -300,6 +377,7 @@ def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor,
         pred, gt, logits = pred_points.float(), gt_points.float(), pred_mask_logits.float()
         focal = _focal_from(focal_or_K, B, dev)
         m, _ = _prepare(gt, gt_mask)
+        sky = torch.zeros_like(m) if gt_sky is None else gt_sky.bool()
         terms: dict[str, Tensor] = {}
         weighted: dict[str, Tensor] = {}
         terms["global"], gscale = global_loss(pred, gt, m, cfg)
@@ -309,9 +387,12 @@ def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor,
             if bool((wl > 0).any()):
                 terms[f"local_{level}"] = local_loss(pred, gt, m, focal, level, cfg, gscale, generator)
                 weighted[f"local_{level}"] = wl
-        for name, fn in (("normal", lambda: normal_loss(pred, gt, m, cfg.angle_beta_deg)),
-                         ("edge", lambda: edge_loss(pred, gt, m, cfg.angle_beta_deg)),
-                         ("mask", lambda: mask_loss(logits, m, mask_known, cfg.mask_loss))):
+        optional = {"normal": lambda: normal_loss(pred, gt, m, cfg.angle_beta_deg),
+                    "edge": lambda: edge_loss(pred, gt, m, cfg.angle_beta_deg),
+                    "mask": lambda: mask_loss(logits, m, sky, cfg.mask_loss)}
+        if log_scale is not None:
+            optional["metric"] = lambda: metric_scale_loss(log_scale.float(), gscale)
+        for name, fn in optional.items():
             wt = wvec(lambda x, n=name: getattr(x, n))
             if bool((wt > 0).any()):
                 terms[name], weighted[name] = fn(), wt

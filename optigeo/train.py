@@ -8,6 +8,10 @@ checkpoints and exact resume: the data stream is a pure function of the step
 and the torch/numpy/python RNG states are all restored, so a resumed run
 reproduces the loss curve of an uninterrupted one.
 
+The loss is `optigeo.losses.total_loss` with the batch's `sky` as the mask
+loss's negatives and, for metric models, the scale head's output for the
+metric scale term (so the head learns metres, not only the relative geometry).
+
 Outputs in `cfg.out`: config.json (resolved config), last.pt, losses.jsonl, tb/.
 """
 
@@ -45,7 +49,8 @@ class TrainConfig:
     weight_decay: AdamW decay. grad_clip: max global grad norm (0 = off).
     amp: "bf16" autocast or "none". device: "auto" | "cpu" | "cuda".
     ckpt_every / log_every: in steps. seed: the one seed. threads: torch CPU threads.
-    num_workers: DataLoader workers. loss: LossConfig fields. progress: tqdm bar.
+    num_workers: DataLoader workers. progress: tqdm bar.
+    loss: LossConfig fields; "weights" rows replace the defaults of their label types only.
     """
 
     model: str
@@ -202,15 +207,35 @@ def _loss_fn(cfg: TrainConfig):
     """(points, logits, batch, step) -> (loss, terms); patch sampling seeded by (seed, step)."""
     from optigeo import losses
     kw = dict(cfg.loss)
-    if "weights" in kw:
-        kw["weights"] = {k: losses.TermWeights(**v) for k, v in kw["weights"].items()}
+    if "weights" in kw:  # the given label types replace their rows; the others keep the defaults
+        kw["weights"] = {**losses.DEFAULT_WEIGHTS, **{k: losses.TermWeights(**v) for k, v in kw["weights"].items()}}
     loss_cfg = losses.LossConfig(**kw)
 
-    def fn(pts, logits, batch, step):
+    def fn(pts, logits, batch, step, log_scale=None):
         gen = torch.Generator(device=pts.device).manual_seed(cfg.seed * 1_000_003 + step)
         return losses.total_loss(pts, logits, batch["points"], batch["mask"], batch["label_type"],
-                                 batch["K"], loss_cfg, generator=gen)
+                                 batch["K"], loss_cfg, generator=gen, gt_sky=batch["sky"], log_scale=log_scale)
     return fn
+
+
+class _ScaleTap:
+    """Keeps the scale head's log-scale (B,) of the last forward (metric models; else None).
+
+    `forward()` returns only the scaled points (it is the exported graph), so the
+    metric scale loss reads the head's third output through a forward hook.
+    """
+
+    def __init__(self, model) -> None:
+        self.log_scale = None
+        if getattr(model.head, "scale_out", None) is not None:
+            model.head.register_forward_hook(self._keep)
+
+    def _keep(self, module, inputs, outputs) -> None:
+        self.log_scale = outputs[2]
+
+    def take(self):
+        value, self.log_scale = self.log_scale, None
+        return None if value is None else value.float()
 
 
 def _data(cfg: TrainConfig, patch: int):
@@ -268,6 +293,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
 
     loss_fn = _loss_fn(cfg)
+    scale_tap = _ScaleTap(model)
     mix = _data(cfg, model.config.patch_size)
     loader = torch.utils.data.DataLoader(
         mix, batch_size=cfg.batch_size, num_workers=cfg.num_workers,
@@ -291,7 +317,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.amp == "bf16"):
                 points, logits = net(batch["image"])
-            loss, terms = loss_fn(points.float(), logits.float(), batch, step)
+            loss, terms = loss_fn(points.float(), logits.float(), batch, step, scale_tap.take())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = (torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip) if cfg.grad_clip > 0

@@ -205,3 +205,25 @@ def test_mixture_dataloader_batches(tmp_path):
     keys = [mix.sampler(seed=7).key(k) for k in range(4)]
     np.testing.assert_array_equal(batch["dataset"].numpy(), [d for d, _, _ in keys])
     np.testing.assert_array_equal(batch["image"][0].numpy(), mix.arrays(keys[0])["image"])
+
+
+def test_label_holes_are_unknown_sky_is_negative(tmp_path):
+    """A sensor label's 0.0 (no return) is neither geometry nor sky; a truth label's +inf is sky.
+    (The mask loss scores `mask` as positives, `sky` as negatives, and nothing else.)"""
+    K = np.array([[70.0, 0, 40.0], [0, 70.0, 30.0], [0, 0, 1]])
+    truth = plane_depth(60, 80, K)
+    truth[:4] = np.inf
+    sensor = np.where(np.isinf(truth), 0.0, truth).astype(np.float32)
+    sensor[30:40, 20:50] = 0.0  # dropout on glass
+    rgb = np.zeros((60, 80, 3), np.uint8)
+    frames.write_frame(tmp_path / "s", rgb, sensor, K, {"label_type": "sensor"}, sensor_depth=sensor,
+                       depth_truth=truth)
+    frames.write_frame(tmp_path / "t", rgb, truth, K, {"label_type": "synthetic"})
+    (tmp_path / "index.txt").write_text("s\nt\n")
+    ds = TorchDepthDataset(tmp_path)
+    s, t = ds.arrays(0), ds.arrays(1)
+    assert s["label_type"] == "sensor" and not s["sky"].any()
+    assert not s["mask"][30:40, 20:50].any() and not s["mask"][:4].any() and s["mask"][10:20].all()
+    np.testing.assert_array_equal(t["sky"], np.isinf(truth))
+    assert t["mask"].sum() == np.isfinite(truth).sum()
+    np.testing.assert_array_equal(frames.read_frame(tmp_path / "s").depth_truth, truth)

@@ -101,8 +101,34 @@ def test_same_seed_same_losses_other_seed_differs(planes, tmp_path):
     assert a.losses != c.losses
 
 
-# L_rel (global + local) and the mask term: the angle-based normal/edge terms are left
-# out of the overfit runs because they dominate the from-scratch gradient (see report).
+def test_metric_scale_head_learns_metres(planes, tmp_path):
+    """A metric model's scale head is trained by the metric scale loss: after 20 steps the
+    predicted depth (z-shift from K, as `eval` does) is in metres within ~25 %, where the
+    untrained scale was off by more than 1.5x on the first batch."""
+    from optigeo.checkpoint import load_model
+    from optigeo.frames import read_frame
+    from optigeo.runtime import solve_shift
+
+    loss = {"global_align_resolution": 24, "local_num_patches": [4, 16, 64],
+            "weights": {"synthetic": dict(global_=1, local_4=1, local_16=0, local_64=0, normal=0, edge=0, mask=0,
+                                          metric=1)}}
+    res = train(_cfg(planes, tmp_path / "m", model="optigeo-ti8", steps=20, loss=loss,
+                     model_overrides={"output": "metric", "dim_proj": 32, "head_widths": [16, 16, 16]}))
+    assert res.terms[0]["metric"] > np.log(1.5) ** 2, res.terms[0]
+    model = load_model(res.checkpoint)
+    errors = []
+    for i in range(4):
+        f = read_frame(planes / f"frame_{i:03d}")
+        out = model.infer(f.rgb)
+        depth = out["depth"] + solve_shift(out["points"], f.K, np.ones_like(out["mask"]))
+        errors.append(abs(np.log(np.median(f.depth / depth))))
+    assert np.mean(errors) < np.log(1.25), errors
+
+
+# The paper's weights (synthetic: normal 0.1, edge 1, mask 0.1): with MoGe's normalisation
+# the angle terms no longer dominate the from-scratch gradient.
+PAPER_LOSS = {"global_align_resolution": 24, "local_num_patches": [4, 16, 64]}
+# L_rel (global + local) and the mask term only (the slow tenfold check, as measured before).
 OVERFIT_LOSS = {"global_align_resolution": 24, "local_num_patches": [4, 16, 64],
                 "weights": {"synthetic": dict(global_=1, local_4=1, local_16=1, local_64=0, normal=0, edge=0,
                                               mask=0.1)}}
@@ -113,8 +139,9 @@ def _global(res) -> np.ndarray:
 
 
 def test_overfit_fast_clear_drop(planes, tmp_path):
-    """40 steps on 8 frames must at least halve the global loss (the slow test asks 10x)."""
-    res = train(_cfg(planes, tmp_path / "o", steps=40, batch_size=8, amp="bf16", loss=OVERFIT_LOSS))
+    """40 steps on 8 frames with the paper's weights must at least halve the global loss
+    (the slow test asks 10x)."""
+    res = train(_cfg(planes, tmp_path / "o", steps=40, batch_size=8, amp="bf16", loss=PAPER_LOSS))
     g = _global(res)
     assert g[-5:].mean() < 0.5 * g[:3].mean(), g
 

@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
-HELP = "render a resumable training dataset (RGB, depth, masks, sensor depth) from the worlds"
+HELP = ("render a resumable dataset (RGB, label, clean truth, sensor depth, masks) from the worlds; "
+        "--label sensor makes the label the simulated sensor's depth")
 
 
 def add_arguments(parser) -> None:
-    from experiments.datagen.gen_data import DEFAULT_WORLDS, GenConfig
+    from experiments.datagen.gen_data import DEFAULT_WORLDS, LABEL_TYPES, SEED_RANGES, GenConfig
 
     d = GenConfig()
+    ranges = ", ".join(f"{k} {r.start}..{r.stop - 1}" for k, r in SEED_RANGES.items())
     parser.add_argument("--out", required=True, help="dataset folder (rerun to resume)")
     parser.add_argument("--frames", type=int, default=d.frames)
     parser.add_argument("--worlds", default=",".join(DEFAULT_WORLDS))
     parser.add_argument("--views-per-world", type=int, default=d.views_per_world)
-    parser.add_argument("--seed", type=int, default=d.seed, help="base world seed (keep away from study seeds)")
+    parser.add_argument("--seed", type=int, default=d.seed,
+                        help=f"base world seed, inside one range ({ranges}); default {d.seed}")
     parser.add_argument("--size", default=f"{d.width}x{d.height}")
-    parser.add_argument("--sensor", default=d.sensor)
+    parser.add_argument("--sensor", default=d.sensor, help="frame-based sensor preset simulated for every frame")
+    parser.add_argument("--label", default=d.label, choices=sorted(LABEL_TYPES),
+                        help="what depth.npy holds: the rendered truth (label_type synthetic) or the "
+                             "sensor's depth (label_type sensor); the truth is always kept as depth_truth.npy")
 
 
 def run(args) -> int:
@@ -24,7 +30,9 @@ def run(args) -> int:
 
     w, h = parse_size(args.size)
     cfg = GenConfig(worlds=tuple(s.strip() for s in args.worlds.split(",") if s.strip()), frames=args.frames,
-                    views_per_world=args.views_per_world, seed=args.seed, width=w, height=h, sensor=args.sensor)
+                    views_per_world=args.views_per_world, seed=args.seed, width=w, height=h, sensor=args.sensor,
+                    label=args.label)
     info = generate(cfg, args.out)
-    print(f"dataset {args.out}: {info['frames']} frames {info['counts']}")
+    print(f"dataset {args.out}: {info['frames']} frames {info['counts']}, label_type {info['label_type']}, "
+          f"world seeds {info['world_seeds'][0]}..{info['world_seeds'][1]} ({info['split']})")
     return 0

@@ -5,45 +5,96 @@ the indoor generator are seen from robot-like poses (camera 0.25-0.40 m above th
 floor, facing glass more often than not); the tabletop generator from its own views.
 Frame i's world seed and pose come from (base seed, i) alone, so any subset of a
 dataset can be regenerated bit for bit, and a rerun skips finished frames.
+
+Labels (`label`): "truth" writes the rendered first-surface depth as `depth.npy`
+(`label_type: synthetic`); "sensor" writes the simulated sensor's depth there
+(`label_type: sensor`, 0.0 = no return): metric and biased exactly where glass is,
+the "real" data of the paper's recipe. Either way the clean truth is kept beside
+it as `depth_truth.npy` and the sensor depth as `sensor_depth.npy`.
+
+World seeds: training data draw from `TRAINING_SEEDS`, held-out benchmark splits
+from `HELDOUT_SEEDS`; both lie above every study seed (`trial_seed(base, i) =
+base * 100_000 + i` stays below 1e9 for study base seeds < 10,000) and every test
+seed, so no study or test world is ever trained on.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from experiments.io import atomic_write_json, ensure_writable_dir
+from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
+from optigeo.atomic import atomic_write_json
 from optigeo.frames import write_index
 
 ROBOT_VIEW_WORLDS = ("glass_door", "glass_partition", "glass_obstacles", "indoor_random")
 DEFAULT_WORLDS = ROBOT_VIEW_WORLDS + ("tabletop_glassware",)
+TRAINING_SEEDS = range(1_000_000_000, 1_500_000_000)  # world seeds of training data
+HELDOUT_SEEDS = range(1_500_000_000, 2_000_000_000)  # world seeds of held-out benchmark splits
+SEED_RANGES = {"train": TRAINING_SEEDS, "heldout": HELDOUT_SEEDS}
+LABEL_TYPES = {"truth": "synthetic", "sensor": "sensor"}  # --label -> the frames' label_type
+COMMAND = "gen-data"
+ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json", "frames")
 
 
 @dataclass(frozen=True)
 class GenConfig:
-    """What to generate. `worlds` are drawn round-robin, one world per group of views."""
+    """What to generate. `worlds` are drawn round-robin, one world per group of views.
+
+    label: "truth" (depth.npy = rendered truth) or "sensor" (depth.npy = the sensor's depth).
+    seed: base world seed; group g uses world seed `seed + g`, all inside one of SEED_RANGES.
+    sensor: a frame-based sensor preset (sim.sensors), simulated for every frame.
+    """
 
     worlds: tuple[str, ...] = DEFAULT_WORLDS
     frames: int = 1000
     views_per_world: int = 8
-    seed: int = 1_000_000  # far from the study's world seeds (0 .. trials-1)
+    seed: int = TRAINING_SEEDS.start
     width: int = 424
     height: int = 240
     sensor: str = "d435"
+    label: str = "truth"
 
     def __post_init__(self):
         if not 1 <= self.frames <= 10_000_000:
             raise ValueError(f"frames={self.frames!r} out of range 1..1e7")
         if not 1 <= self.views_per_world <= 64:
             raise ValueError(f"views_per_world={self.views_per_world!r} out of range 1..64")
-        if self.seed < 0:
-            raise ValueError(f"seed={self.seed!r} must be >= 0")
         if not self.worlds:
             raise ValueError("worlds must name at least one world")
+        if self.label not in LABEL_TYPES:
+            raise ValueError(f"label={self.label!r}: expected one of {sorted(LABEL_TYPES)}")
+        seed_split(self.seed, self.groups)
+
+    @property
+    def groups(self) -> int:
+        return math.ceil(self.frames / self.views_per_world)
+
+    @property
+    def split(self) -> str:
+        """"train" or "heldout": the seed range holding every world seed of this dataset."""
+        return seed_split(self.seed, self.groups)
+
+
+def seed_split(seed: int, count: int = 1) -> str:
+    """The name of the range of SEED_RANGES holding world seeds seed .. seed + count - 1.
+
+    Raises ValueError naming the seed and the ranges when no single range holds them all.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"seed={seed!r}: expected an integer")
+    last = seed + count - 1
+    for name, seeds in SEED_RANGES.items():
+        if seed in seeds and last in seeds:
+            return name
+    ranges = ", ".join(f"{k} [{r.start:,}, {r.stop:,})" for k, r in SEED_RANGES.items())
+    raise ValueError(f"seed={seed!r}: the world seeds {seed}..{last} must lie in one range ({ranges}), "
+                     "away from every study and test seed")
 
 
 def _robot_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -88,37 +139,67 @@ def _group_poses(world, name: str, n: int, rng: np.random.Generator) -> list[np.
     return [views[i % len(views)] for i in range(n)]
 
 
-def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
-    """Generate (or finish) the dataset in `out`; return its dataset.json content."""
-    import mujoco
-    from tqdm import tqdm
+def _is_old_set(path: Path) -> bool:
+    """An unmarked folder holding only a gen-data set's own entries (made before markers)."""
+    return (path / "gen_config.json").is_file() and all(
+        e in ROOT_FILES or (e.startswith(".") and ".tmp" in e) for e in os.listdir(path))
 
-    from optigeo.frames import write_frame
-    from sim.camera import CameraSpec
-    from sim.render import MujocoRenderer
-    from sim.sensors import DepthSensor, sensor_config
-    from worlds import build_world
+
+def _check_inputs(cfg: GenConfig):
+    """The sensor config, after checking worlds and sensor; ValueError naming the bad one."""
+    from sim.sensors import sensor_config
     from worlds.registry import WORLDS
-
-    from experiments.datagen.render_frame import sensor_rng
 
     for name in cfg.worlds:
         if name not in WORLDS:
             raise ValueError(f"unknown world {name!r}; expected one of {sorted(WORLDS)}")
+    return sensor_config(cfg.sensor)
+
+
+def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
+    """Generate (or finish) the dataset in `out`; return its dataset.json content.
+
+    `out` must be new, empty, or a gen-data set of the same config (it is then finished);
+    nothing is created before every input is checked.
+
+    Raises:
+        ValueError: unknown world or sensor preset, `out` is not gen-data's or holds a
+            set made with another config.
+        PermissionError / NotADirectoryError: `out` cannot be written.
+    """
+    import mujoco
+    from tqdm import tqdm
+
+    from experiments.datagen.render_frame import sensor_rng
+    from optigeo.frames import write_frame
+    from sim.camera import CameraSpec
+    from sim.render import MujocoRenderer
+    from sim.sensors import DepthSensor
+    from worlds import build_world
+
+    scfg = _check_inputs(cfg)
     camera = CameraSpec(cfg.width, cfg.height)
-    scfg = sensor_config(cfg.sensor)
     sensor = DepthSensor(scfg)
-    out = ensure_writable_dir(out)
+    out = claim_output_dir(out, COMMAND, resume=True, adopt=_is_old_set)
     config_path = out / "gen_config.json"
-    if config_path.exists() and json.loads(config_path.read_text()) != _jsonable(cfg):
-        raise ValueError(f"{out} holds a dataset made with another config ({config_path}); use another --out")
+    if config_path.exists():
+        try:
+            same = json.loads(config_path.read_text()) == _jsonable(cfg)
+        except ValueError:
+            same = False
+        if not same:
+            raise ValueError(f"{out} holds a dataset made with another config ({config_path}); "
+                             "use another --out or the same options")
+    create_output_dir(out, COMMAND)
+    clean_partial(out, ROOT_FILES + (MARKER,))
+    clean_partial(out / "frames")  # frame folders' temporaries: .<frame>.tmp-* / .old-*
     atomic_write_json(config_path, _jsonable(cfg))
 
-    n_groups = math.ceil(cfg.frames / cfg.views_per_world)
+    label_type = LABEL_TYPES[cfg.label]
     bar = tqdm(total=cfg.frames, desc="frames", unit="frame", disable=not progress)
-    for g in range(n_groups):
+    for g in range(cfg.groups):
         name = cfg.worlds[g % len(cfg.worlds)]
-        ids = range(g * cfg.views_per_world, min(cfg.frames, (g + 1) * cfg.views_per_world))
+        ids = _group_ids(cfg, g)
         missing = [i for i in ids if not (out / _frame_name(i)).is_dir()]
         bar.update(len(ids) - len(missing))
         if not missing:
@@ -137,14 +218,20 @@ def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
                 frame = renderer.render(data, T)
                 depth = sensor.measure(frame, sensor_rng(world_seed, i))
                 meta = {"world": name, "seed": world_seed, "frame": i, "renderer": "mujoco",
-                        "sensor": scfg.to_dict(), "label_type": "synthetic"}
-                write_frame(out / _frame_name(i), frame.rgb, frame.depth, frame.K, meta, sensor_depth=depth,
-                            masks=frame.masks(), world_xml=world.xml, T_world_cam=frame.T_world_cam)
+                        "sensor": scfg.to_dict(), "label_type": label_type, "split": cfg.split}
+                label = depth if cfg.label == "sensor" else frame.depth
+                write_frame(out / _frame_name(i), frame.rgb, label, frame.K, meta, sensor_depth=depth,
+                            masks=frame.masks(), world_xml=world.xml, T_world_cam=frame.T_world_cam,
+                            depth_truth=frame.depth)
                 bar.update()
         finally:
             renderer.close()
     bar.close()
     return _finish(cfg, out)
+
+
+def _group_ids(cfg: GenConfig, g: int) -> range:
+    return range(g * cfg.views_per_world, min(cfg.frames, (g + 1) * cfg.views_per_world))
 
 
 def _frame_name(i: int) -> str:
@@ -158,13 +245,14 @@ def _jsonable(cfg: GenConfig) -> dict:
 
 
 def _finish(cfg: GenConfig, out: Path) -> dict:
-    names = [_frame_name(i) for i in range(cfg.frames)]
-    write_index(out, names)
+    write_index(out, [_frame_name(i) for i in range(cfg.frames)])
     counts: dict[str, int] = {}
-    for g in range(math.ceil(cfg.frames / cfg.views_per_world)):
+    for g in range(cfg.groups):
         name = cfg.worlds[g % len(cfg.worlds)]
-        counts[name] = counts.get(name, 0) + len(range(g * cfg.views_per_world,
-                                                      min(cfg.frames, (g + 1) * cfg.views_per_world)))
-    info = {"generator": "optigeo gen-data", "config": _jsonable(cfg), "counts": counts, "frames": cfg.frames}
+        counts[name] = counts.get(name, 0) + len(_group_ids(cfg, g))
+    seeds = SEED_RANGES[cfg.split]
+    info = {"generator": "optigeo gen-data", "config": _jsonable(cfg), "counts": counts, "frames": cfg.frames,
+            "label_type": LABEL_TYPES[cfg.label], "split": cfg.split,
+            "world_seeds": [cfg.seed, cfg.seed + cfg.groups - 1], "seed_range": [seeds.start, seeds.stop]}
     atomic_write_json(out / "dataset.json", info)
     return info

@@ -1,0 +1,57 @@
+"""`optigeo pipeline --config experiments/configs/<name>.json`: data -> teacher -> rehab ->
+student -> export -> eval, each step cached by its inputs and resumable."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = ("run the paper's recipe end to end (data, teacher, rehab, student, export, eval); "
+        "a rerun skips finished steps and resumes an interrupted one")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, help="pipeline JSON (experiments/configs/pipeline_*.json)")
+    parser.add_argument("--dry-run", action="store_true", help="print every step's commands and state; run nothing")
+    parser.add_argument("--inline", action="store_true",
+                        help="run every command in this process (no interpreter start-up per command)")
+
+
+def run_inline(argv: list[str], log) -> int:
+    """`optigeo *argv` in this process, its output appended to `log` (a Runner of
+    experiments.pipeline.runner). torch must be imported before any renderer runs in
+    the process (llvmpipe, then triton, crashes: docs/NOTES), as `run` does."""
+    import contextlib
+    import shlex
+
+    from experiments.cli import main
+
+    with open(log, "a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        print(f"$ optigeo {shlex.join(argv)}", flush=True)
+        try:
+            return main(argv)
+        except SystemExit as exc:  # argparse rejected the argv
+            return int(exc.code or 0)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from experiments.pipeline.config import load_config
+    from experiments.pipeline.runner import run_child, run_pipeline
+    from experiments.pipeline.steps import build_steps, commands
+
+    cfg = load_config(args.config)
+    if args.dry_run:
+        for step in build_steps(cfg, Path(cfg.out).resolve()):
+            state = "done" if step.done() else "to run"
+            print(f"{step.name} [{state}] {step.folder}")
+            for argv in commands(step):
+                print("  optigeo " + " ".join(argv))
+        return 0
+    if args.inline:
+        import torch  # noqa: F401  (before any renderer: see run_inline)
+    result = run_pipeline(cfg, runner=run_inline if args.inline else run_child)
+    ran = [s["name"] for s in result["steps"] if s["status"] == "ran"]
+    print(f"pipeline {cfg.name}: {len(ran)} steps ran ({', '.join(ran) or 'none'}), "
+          f"{len(result['steps']) - len(ran)} cached, {result['wall_s']} s; report: {Path(cfg.out) / 'report.md'}")
+    return 0

@@ -1,0 +1,110 @@
+"""gen-data: sensor / truth labels with the truth kept beside them, seed ranges disjoint
+from the study's, bit-identical reruns, leftovers cleaned, nothing created on bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from experiments.datagen.gen_data import HELDOUT_SEEDS, TRAINING_SEEDS, GenConfig, seed_split
+from experiments.study.trial import trial_seed
+from optigeo.frames import read_frame, read_index
+
+ARGS = ["--frames", "3", "--worlds", "glass_door", "--views-per-world", "3", "--size", "96x64"]
+
+
+def _gen(out: Path, *extra: str) -> int:
+    return main(["gen-data", "--out", str(out), *ARGS, *extra])
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("gen")
+    assert _gen(root / "sensor", "--label", "sensor") == 0
+    assert _gen(root / "truth") == 0  # the default label
+    return root
+
+
+def test_sensor_label_is_the_sensor_depth_and_truth_is_kept(sets):
+    frames = read_index(sets / "sensor")
+    assert len(frames) == 3
+    info = json.loads((sets / "sensor" / "dataset.json").read_text())
+    assert info["label_type"] == "sensor" and info["split"] == "train"
+    leaks = 0
+    for d in frames:
+        rec = read_frame(d)
+        assert rec.meta["label_type"] == "sensor"
+        np.testing.assert_array_equal(rec.depth, rec.sensor_depth)   # the label is what the sensor saw
+        truth = read_frame(sets / "truth" / d.relative_to(sets / "sensor"))
+        np.testing.assert_array_equal(rec.depth_truth, truth.depth)  # the same world, the clean truth
+        np.testing.assert_array_equal(rec.rgb, truth.rgb)
+        glass = rec.masks["transparent"] & (rec.depth > 0)
+        leaks += int((np.abs(rec.depth - rec.depth_truth)[glass] > 0.1).sum())
+    assert leaks > 0  # biased exactly where glass is: the sensor sees through the door
+
+
+def test_truth_label_is_the_rendered_truth(sets):
+    for d in read_index(sets / "truth"):
+        rec = read_frame(d)
+        assert rec.meta["label_type"] == "synthetic"
+        np.testing.assert_array_equal(rec.depth, rec.depth_truth)
+        assert rec.sensor_depth is not None
+
+
+def test_same_config_bit_identical_and_leftovers_cleaned(sets, tmp_path):
+    out = tmp_path / "again"
+    assert _gen(out, "--label", "sensor") == 0
+    assert _files(out) == _files(sets / "sensor")
+    # a killed run: one frame missing, temporaries of a frame and of a root file left behind
+    import shutil
+
+    shutil.rmtree(out / "frames" / "0000001")
+    (out / "frames" / ".0000001.tmp-x1y2").mkdir()
+    (out / "frames" / ".0000001.tmp-x1y2" / "depth.npy").write_bytes(b"half")
+    (out / ".index.txt.abc123.tmp").write_bytes(b"half")
+    assert _gen(out, "--label", "sensor") == 0
+    assert _files(out) == _files(sets / "sensor")
+    assert not list(out.rglob(".*tmp*"))
+
+
+def test_refuses_other_config_and_user_folders(sets, tmp_path, capsys):
+    before = _files(sets / "sensor")
+    assert _gen(sets / "sensor") == 2  # label truth into a sensor-label set
+    assert "another config" in capsys.readouterr().err
+    assert _files(sets / "sensor") == before
+    user = tmp_path / "thesis"
+    user.mkdir()
+    (user / "chapter1.tex").write_text("mine")
+    assert _gen(user) == 2
+    assert [p.name for p in user.iterdir()] == ["chapter1.tex"]
+
+
+@pytest.mark.parametrize("bad,match", [(["--worlds", "nowhere"], "nowhere"), (["--sensor", "kinect9"], "kinect9"),
+                                       (["--seed", "5"], "seed"), (["--frames", "0"], "frames")])
+def test_bad_input_creates_nothing(tmp_path, capsys, bad, match):
+    out = tmp_path / "parent" / "out"
+    argv = ["gen-data", "--out", str(out), "--frames", "2", "--size", "96x64", *bad]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "parent").exists()
+
+
+def test_seed_ranges_disjoint_from_study_and_tests():
+    assert TRAINING_SEEDS.stop <= HELDOUT_SEEDS.start
+    # every study seed of a base seed < 10,000 (and any trial count < 100,000) is below
+    assert trial_seed(9_999, 99_999) < TRAINING_SEEDS.start
+    assert seed_split(TRAINING_SEEDS.start, 10) == "train" and seed_split(HELDOUT_SEEDS.start) == "heldout"
+    with pytest.raises(ValueError, match="seed=999"):
+        seed_split(999)
+    with pytest.raises(ValueError, match="must lie in one range"):  # straddles the two ranges
+        GenConfig(seed=TRAINING_SEEDS.stop - 1, frames=16, views_per_world=8)
+    assert GenConfig().seed in TRAINING_SEEDS

@@ -1,0 +1,129 @@
+"""`optigeo pipeline`: a tiny config runs end to end (data -> teacher -> rehab -> student ->
+export -> eval), a rerun does no work, an interrupted training resumes, and bad configs
+are refused before anything is created."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments.cli import main
+from experiments.pipeline.config import load_config, parse_config
+from experiments.commands.pipeline import run_inline
+from experiments.pipeline.runner import run_child, run_pipeline
+from experiments.pipeline.steps import build_steps, commands
+
+torch = pytest.importorskip("torch", reason="the pipeline trains")  # imported before any renderer runs
+torch.set_num_threads(1)
+
+REPO = Path(__file__).resolve().parents[1]
+TRAIN = {"model": "optigeo-ti8", "model_overrides": {"dim_proj": 32, "head_widths": [16, 16, 16]}, "steps": 2,
+         "batch_size": 2, "amp": "none", "device": "cpu", "threads": 1, "progress": False, "ckpt_every": 1,
+         "augment": {"tokens": 24, "aspect": 1.5}, "seed": 0,
+         "loss": {"local_num_patches": [4, 16, 64], "global_align_resolution": 24}}
+GEN = {"worlds": "glass_door", "views-per-world": 2, "size": "96x64"}
+TINY = {
+    "name": "tiny", "out": "", "threads": 1,
+    "data": {
+        "real": {"command": "gen-data", "args": {**GEN, "frames": 4, "label": "sensor", "seed": 1000000000}},
+        "synthetic": {"command": "gen-targeted", "args": {"subset": "general", "scenes": 1, "views": 2,
+                                                          "size": "64x48", "renderer": "mujoco", "seed": 1100000000}},
+        "heldout": {"command": "gen-data", "args": {**GEN, "frames": 2, "label": "truth", "seed": 1500000000}},
+    },
+    "teacher": {"data": ["synthetic"], "train": TRAIN},
+    "rehab": {"data": "real", "tau": 0.1},
+    "student": {"data": ["rehab", "synthetic"], "data_weights": [2, 1], "train": TRAIN},
+    "export": {"tokens": 24, "aspect": 1.5},
+    "eval": {"splits": ["heldout"], "models": ["student", "teacher", "sensor"], "args": {"tokens": 24}},
+}
+
+
+def _tiny(out: Path) -> dict:
+    d = copy.deepcopy(TINY)
+    d["out"] = str(out)
+    return d
+
+
+@pytest.mark.parametrize("name", ["pipeline_compact.json", "pipeline_paper.json"])
+def test_shipped_configs_parse(name):
+    cfg = load_config(REPO / "experiments" / "configs" / name)
+    steps = build_steps(cfg, Path("/nonexistent/out"))
+    assert [s.name for s in steps][-5:] == ["teacher", "rehab", "student", "export", "eval"]
+
+
+def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
+    out = tmp_path / "pipe"
+    # in this process (torch is imported above, before any renderer): no start-up per command
+    result = run_pipeline(parse_config(_tiny(out)), runner=run_inline, say=lambda s: None)
+    assert [s["status"] for s in result["steps"]] == ["ran"] * 8
+    names = [s["name"] for s in result["steps"]]
+    assert names == ["data-real", "data-synthetic", "data-heldout", "teacher", "rehab", "student", "export", "eval"]
+    rec = json.loads((out / "pipeline.json").read_text())
+    assert rec["git"] and all(s["commands"] and s["wall_s"] >= 0 for s in rec["steps"])
+    assert any("--label sensor" in c and "--seed 1000000000" in c for c in rec["steps"][0]["commands"])
+    report = (out / "report.md").read_text()
+    assert "| rehabilitated | transparent |" in report and "| heldout | sensor | all |" in report
+    # two training steps teach nothing: every model's eval exists, unscored frames are named
+    ev = next(out.glob("eval-*"))
+    assert sorted(p.name for p in ev.glob("*.json")) == ["heldout__sensor.json", "heldout__student.json",
+                                                         "heldout__teacher.json", "stage.json"]
+    for m in ("student", "teacher"):
+        frames = json.loads((ev / f"heldout__{m}.json").read_text())["frames"]
+        assert len(frames) == 2 and (any("error" not in f for f in frames.values())
+                                     or f"heldout / {m}: 2 of 2 frames not scored" in report)
+    quality = json.loads(next(out.glob("rehab-*/data/label_quality.json")).read_text())["quality"]
+    assert quality["frames"] == 4 - len(json.loads(next(out.glob("rehab-*/data/dataset.json")).read_text())["failed"])
+    assert set(quality) == {"frames", "sensor", "rehabilitated"}
+
+    calls = []
+    again = run_pipeline(parse_config(_tiny(out)), runner=lambda argv, log: calls.append(argv) or 0,
+                         say=lambda s: None)
+    assert calls == [] and [s["status"] for s in again["steps"]] == ["cached"] * 8
+
+    # a changed student reruns the student and what reads it, nothing upstream
+    changed = _tiny(out)
+    changed["student"]["train"] = {**TRAIN, "steps": 3}
+    cfg = parse_config(changed)
+    todo = [s.name for s in build_steps(cfg, out.resolve()) if s.done() is None]
+    assert todo == ["student", "export", "eval"]
+
+
+def test_child_runner_runs_a_command_and_logs_it(tmp_path):
+    """The default runner: `optigeo ARGV` in a fresh interpreter, output appended to the log."""
+    log = tmp_path / "step.log"
+    assert run_child(["worlds"], log) == 0
+    assert run_child(["gen-data", "--out", str(tmp_path / "x"), "--frames", "0"], log) == 2
+    text = log.read_text()
+    assert text.startswith("$ optigeo worlds\n") and "glass_door" in text and "frames=0" in text
+
+
+def test_interrupted_training_resumes_from_its_checkpoint(tmp_path):
+    cfg = parse_config(_tiny(tmp_path / "p"))
+    teacher = next(s for s in build_steps(cfg, (tmp_path / "p").resolve()) if s.name == "teacher")
+    assert commands(teacher) == [["train", "--config", str(teacher.folder / "train_config.json")]]
+    (teacher.folder / "run").mkdir(parents=True)
+    (teacher.folder / "run" / "last.pt").write_bytes(b"checkpoint")  # killed after a checkpoint
+    assert commands(teacher)[0][-1] == "--resume"
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda d: d["data"]["real"]["args"].update(out="x"), "set by the pipeline"),
+    (lambda d: d["data"]["real"]["args"].update(label="lidar"), "label"),
+    (lambda d: d["data"]["real"]["args"].update(bogus=1), "unknown flags"),
+    (lambda d: d["teacher"]["train"].update(steps=0), "steps"),
+    (lambda d: d["student"].update(data=["rehab", "nope"]), "student.data"),
+    (lambda d: d["eval"].update(splits=["real"]), "held out"),
+    (lambda d: d["rehab"].update(tau="x"), "tau"),
+    (lambda d: d.update(extra=1), "unknown sections"),
+])
+def test_bad_config_refused_before_anything(tmp_path, capsys, edit, match):
+    d = _tiny(tmp_path / "new" / "out")
+    edit(d)
+    path = tmp_path / "cfg.json"
+    path.write_text(json.dumps(d))
+    assert main(["pipeline", "--config", str(path)]) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
