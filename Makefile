@@ -18,7 +18,7 @@ $(VENV)/.runtime: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.train: pyproject.toml $(VENV)/.runtime
-	$(BIN)/pip install -q -e '.[train,test,pbr]'
+	$(BIN)/pip install -q -e '.[train,test,pbr,rl]'
 	touch $@
 
 # The slow tests include a study on a local Ray cluster (the optional ray extra).
