@@ -1,8 +1,14 @@
-"""Atomic file writes: a file appears whole, with ordinary permissions, or not at all."""
+"""Atomic file writes: a file appears whole, with ordinary permissions, or not at all.
+
+The one atomic writer of the project (optigeo may not import experiments; the
+commands use this too). A failed write (disk full, read-only folder) removes its
+temporary file and raises OSError naming the target path.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -35,13 +41,27 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> None:
-    """Write `path` atomically with `write(file)`, fsynced before the rename."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
+    """Write `path` atomically with `write(file)`, fsynced before the rename.
+
+    Raises OSError (same errno) whose message and filename name `path`.
+    """
+    try:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+    except OSError as exc:
+        if exc.errno is None:
+            raise
+        raise OSError(exc.errno, f"cannot write {os.fspath(path)}: {exc.strerror}", os.fspath(path)) from None
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` to `path` atomically."""
     atomic_write(path, lambda f: f.write(data))
+
+
+def atomic_write_json(path: str | os.PathLike, obj) -> None:
+    """`obj` as indented, key-sorted JSON plus a newline, atomically."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())

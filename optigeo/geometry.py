@@ -1,6 +1,6 @@
 """Camera geometry in numpy: depth <-> point maps, normals, focal/shift recovery.
 
-Conventions (DESIGN.md): OpenCV camera frame (x right, y down, z forward),
+Conventions (docs/frame-format.md): OpenCV camera frame (x right, y down, z forward),
 metres, z-depth, intrinsics ``K`` 3x3 in pixels with pixel centres at
 integer + 0.5 (pixel (row i, col j) has image coordinates u = j + 0.5,
 v = i + 0.5). Invalid depth (0, negative, NaN, +inf) becomes a point with all

@@ -2,7 +2,7 @@
 
 Layouts (auto-detected by `detect_layout`):
 
-- ``frames``: the DESIGN.md frame format (`index.txt` + frame folders), via
+- ``frames``: the frame format of docs/frame-format.md (`index.txt` + frame folders), via
   `optigeo.frames.read_frame`.
 - ``cleargrasp``: ClearGrasp real (`NNN-transparent-rgb-img.jpg`,
   `NNN-transparent-depth-img.exr` raw sensor metres 0 = none,

@@ -82,3 +82,28 @@ def test_calibrate_real_overrides_are_checked(capsys, argv, message):
     assert main(["calibrate-real"] + argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_worlds_xml_is_loadable_and_overwritten_only_when_ours(tmp_path, capsys):
+    import mujoco
+
+    xml = tmp_path / "door.xml"
+    args = ["worlds", "--build", "glass_door", "--xml", str(xml)]
+    assert main(args) == 0
+    model = mujoco.MjModel.from_xml_path(str(xml))  # the stamp is an XML comment
+    assert model.ngeom > 0
+    first = xml.read_bytes()
+    assert main(args + ["--seed", "1"]) == 2 and "--force" in capsys.readouterr().err
+    assert xml.read_bytes() == first
+    assert main(args + ["--seed", "1", "--force"]) == 0 and xml.read_bytes() != first
+    mine = tmp_path / "mine.xml"
+    mine.write_text("<mujoco/>")
+    assert main(["worlds", "--build", "glass_door", "--xml", str(mine), "--force"]) == 2
+    assert "not written by" in capsys.readouterr().err and mine.read_text() == "<mujoco/>"
+
+
+def test_rejected_render_creates_no_parent_folders(tmp_path):
+    out = tmp_path / "a" / "b" / "frame"
+    assert main(["render", "--world", "glass_tunnel", "--out", str(out)]) == 2
+    assert main(["render", "--world", "glass_door", "--size", "big", "--out", str(out)]) == 2
+    assert list(tmp_path.iterdir()) == []

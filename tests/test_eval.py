@@ -90,7 +90,9 @@ def test_onnx_model_perfect_plane(tmp_path, capsys):
     assert set(s) == {"all", "transparent"}
     assert s["all"]["abs_rel"] < 1e-4 and s["all"]["delta_1.05"] == 1.0 and s["all"]["coverage"] == 1.0
     # the sensor baseline of the same frames: blind on the transparent patch
-    code, out, _ = run_eval(capsys, "--model", "sensor", "--data", data, "--json", js)
+    code, out, err = run_eval(capsys, "--model", "sensor", "--data", data, "--json", js)
+    assert code == 2 and "--force" in err  # the earlier result is not overwritten unasked
+    code, out, _ = run_eval(capsys, "--model", "sensor", "--data", data, "--json", js, "--force")
     s = json.loads(js.read_text())["summary"]
     assert code == 0 and s["transparent"]["coverage"] == 0.0 and s["opaque"]["abs_rel"] < 1e-6
 

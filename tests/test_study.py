@@ -1,7 +1,8 @@
-"""The study: determinism, resume after a kill, bad input."""
+"""The study: determinism, resume after a kill, bad input, old results formats."""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -11,9 +12,10 @@ from pathlib import Path
 import pytest
 
 from experiments.cli import main
+from experiments.study.formats import RESULTS_FORMAT, load_results
 from experiments.study.stats import wilson_interval
 from experiments.study.runner import StudyConfig, read_log, run_study
-from experiments.study.trial import GAVE_UP, TrialConfig
+from experiments.study.trial import LEGACY_GAVE_UP, TrialConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(scenes=("glass_partition",), trials=2, sources=("sensor", "oracle"),
@@ -52,16 +54,57 @@ def test_results_name_every_commit_that_ran_trials(tmp_path):
     assert "`0000000000`" in (tmp_path / "report.md").read_text()
 
 
-def test_report_counts_the_timeouts_where_the_navigator_gave_up(tmp_path):
+def test_a_format_1_give_up_is_read_as_gave_up(tmp_path):
     cfg = StudyConfig(scenes=("glass_partition",), trials=2, sources=("oracle",), trial=TrialConfig(time_limit=3.0))
     run_study(cfg, tmp_path, progress=False)
     log = tmp_path / "trials.jsonl"
     rows = read_log(log)
     assert [r["outcome"] for r in rows] == ["timeout", "timeout"]
-    rows[0]["detail"] = GAVE_UP
+    rows[0]["detail"] = LEGACY_GAVE_UP  # how format 1 logged a give-up
     log.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    run_study(cfg, tmp_path, resume=True, progress=False)
-    assert "| oracle | 0 | 0 | 2 (1 gave up) | 0 |" in (tmp_path / "report.md").read_text()
+    results = run_study(cfg, tmp_path, resume=True, progress=False)
+    assert results["format"] == RESULTS_FORMAT == 2
+    assert results["sources"]["oracle"]["outcomes"] == {"success": 0, "collision": 0, "timeout": 1, "gave_up": 1,
+                                                        "error": 0}
+    assert "| oracle | 0 | 0 | 1 | 1 | 0 |" in (tmp_path / "report.md").read_text()
+
+
+SHIPPED = ROOT / "results" / "study"  # the 180-trial study of the README (results format 1)
+
+
+def test_shipped_results_load_as_format_2():
+    old = json.loads((SHIPPED / "results.json").read_text())
+    assert "format" not in old and "goal_tolerance" in old["config"]["trial"]
+    res = load_results(SHIPPED / "results.json")
+    assert res["format"] == 2 and len(res["trials"]) == 180
+    student = res["sources"]["student:models/optigeo-student.onnx"]
+    assert student["outcomes"] == {"success": 24, "collision": 20, "timeout": 0, "gave_up": 16, "error": 0}
+    assert student["success"] == old["sources"]["student:models/optigeo-student.onnx"]["success"]
+    assert res["sources"]["sensor"]["ci95"] == old["sources"]["sensor"]["ci95"]
+    assert res["config"]["trial"]["nav"]["xy_goal_tolerance"] == 0.25
+    assert res["config"]["trial"]["nav_profile"] == "legacy"
+    rows = read_log(SHIPPED / "trials.jsonl")
+    assert sum(r["outcome"] == "gave_up" for r in rows) == 16 and len(rows) == 180
+
+
+def test_shipped_study_resumes_and_reports_without_rerunning(tmp_path, monkeypatch):
+    out = tmp_path / "study"
+    shutil.copytree(SHIPPED, out)  # unmarked: a study from before output markers, adopted on --resume
+    monkeypatch.chdir(ROOT)  # its student source is a path relative to the repository
+    before = read_log(out / "trials.jsonl")
+    cfg = StudyConfig(trials=2, sources=("sensor", "oracle", "student:models/optigeo-student.onnx"),
+                      trial=TrialConfig(nav_profile="legacy"))
+    results = run_study(cfg, out, resume=True, progress=False)
+    after = read_log(out / "trials.jsonl")
+    assert after == before, "every trial was in the log: none ran again"
+    assert results["format"] == 2 and len(results["trials"]) == 18
+    assert results["sources"]["student:models/optigeo-student.onnx"]["outcomes"]["gave_up"] == 1  # partition 1
+    report = (out / "report.md").read_text()
+    assert "| gave up |" in report and "| *OptiGeo (paper, real robot)* | 70% | 85% | 80% | 78.3% | | |" in report
+    assert json.loads((out / ".optigeo-output.json").read_text()) == {"command": "study"}
+    with pytest.raises(ValueError, match="different settings.*time_limit"):
+        run_study(StudyConfig(trials=2, sources=cfg.sources, trial=TrialConfig(time_limit=60.0)), out,
+                  resume=True, progress=False)
 
 
 def test_killed_study_resumes_to_the_same_results(tmp_path):
@@ -94,23 +137,65 @@ def test_killed_study_resumes_to_the_same_results(tmp_path):
     (["--trials", "0"], "trials"),
     (["--sources", "student:/nonexistent/model.onnx"], "model.onnx"),
     (["--sensor", "kinect9"], "kinect9"),
-    (["--sensor-set", "glass_leak_prob=1.5"], "glass_leak_prob"),
+    (["--sensor-set", "glass_leak_prob=1.5"], "--sensor-set"),
     (["--sensor-set", "no_such_field=1"], "no_such_field"),
+    (["--sensor-set", "preset=1"], "--sensor-set preset"),
+    (["--scenes", "glass_door,glass_door"], "more than once"),
+    (["--sources", "oracle,oracle"], "more than once"),
+    (["--sources", "student,student:models/optigeo-student.onnx"], "the same source"),
+    (["--nav-profile", "nav9"], "--nav-profile"),
+    (["--nav-set", "no_such_param=1"], "--nav-set"),
+    (["--nav-set", "xy_goal_tolerance=-1"], "xy_goal_tolerance"),
+    (["--controller", "dwb"], "--controller"),
+    (["--trial-timeout", "0"], "trial_timeout"),
+    (["--force", "--resume"], "exclude each other"),
 ])
-def test_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, message):
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, message, monkeypatch):
+    monkeypatch.chdir(ROOT)
     code = main(["study", "--out", str(tmp_path / "s")] + argv)
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1 and message in err, err
-    assert not (tmp_path / "s" / "results.json").exists()
+    assert not (tmp_path / "s").exists()
 
 
-def test_existing_log_needs_resume(tmp_path):
+def test_bare_student_is_the_shipped_model(monkeypatch, tmp_path):
+    from planners.depth_sources import parse_model_spec, source_identity
+
+    monkeypatch.chdir(tmp_path)  # found from the repository too, not only from its root
+    m = parse_model_spec("student")
+    assert m.kind == "onnx" and Path(m.target).resolve() == ROOT / "models" / "optigeo-student.onnx"
+    assert source_identity("student") == source_identity(f"student:{ROOT / 'models' / 'optigeo-student.onnx'}")
+
+
+def test_training_seed_overlap_is_warned(tmp_path, capsys):
+    from experiments.study.runner import training_seed_overlap
+
+    assert training_seed_overlap(StudyConfig(seed=0)) is None
+    assert "1000000-1000019" in training_seed_overlap(StudyConfig(seed=10))  # the shipped student's worlds
+    assert "gen-targeted" in training_seed_overlap(StudyConfig(seed=20))
+    assert "gen-data" in training_seed_overlap(StudyConfig(seed=10_000, trials=2))
+    assert main(["study", "--out", str(tmp_path / "s"), "--seed", "10", "--sources", "lidar"]) == 2
+    assert "overlap training worlds" not in capsys.readouterr().err  # bad input fails before any warning
+    code = main(["study", "--out", str(tmp_path / "s"), "--seed", "10", "--scenes", "glass_partition",
+                 "--trials", "1", "--sources", "oracle", "--time-limit", "2"])
+    assert code == 0 and "overlap training worlds" in capsys.readouterr().err
+    assert "overlap training worlds" in (tmp_path / "s" / "report.md").read_text()
+
+
+def test_existing_log_needs_resume(tmp_path, capsys):
     out = tmp_path / "s"
     out.mkdir()
     (out / "trials.jsonl").write_text('{"scene": "x"}\n')
     assert main(["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1"]) == 2
-    assert (out / "trials.jsonl").read_text() == '{"scene": "x"}\n'
+    assert "non-empty folder" in capsys.readouterr().err
+    for bad, message in (('{"scene": "x"}\n', "lacks ['trial', 'source', 'outcome']"), ("[1, 2]\n{}\n", "JSON object")):
+        (out / "trials.jsonl").write_text(bad)
+        assert main(["study", "--out", str(out), "--scenes", "glass_partition", "--trials", "1", "--resume"]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "trials.jsonl:1" in err and len(err.strip().splitlines()) == 1, err
+        assert (out / "trials.jsonl").read_text() == bad
+    assert sorted(p.name for p in out.iterdir()) == ["trials.jsonl"]
 
 
 def test_sensor_overrides_reach_the_trial_sensor():
@@ -130,6 +215,15 @@ def test_resume_with_other_settings_is_refused(tmp_path):
     assert (out / "trials.jsonl").read_text() == log
     assert main(args + ["--resume", "--trials", "2"]) == 0  # more trials of the same setup is fine
     assert len(read_log(out / "trials.jsonl")) == 2
+    assert main(args) == 2  # an earlier study's folder: --resume or --force
+    assert main(args + ["--force", "--nav-set", "costmap.pixel_stride=4"]) == 0  # starts over
+    rows = read_log(out / "trials.jsonl")
+    assert len(rows) == 1
+    trial = json.loads((out / "results.json").read_text())["config"]["trial"]
+    assert trial["nav_overrides"] == [["costmap.pixel_stride", 4.0]] and trial["nav"]["costmap"]["pixel_stride"] == 4
+    assert main(args + ["--resume"]) == 2  # the navigation overrides are part of the setup
+    assert main(args + ["--resume", "--nav-set", "pixel_stride=4"]) == 2  # the same value, named another way
+    assert main(args + ["--resume", "--nav-set", "costmap.pixel_stride=4"]) == 0
 
 
 @pytest.mark.slow
@@ -155,3 +249,38 @@ def test_bad_input_creates_no_output_folder(tmp_path):
     out = tmp_path / "s"
     assert main(["study", "--out", str(out), "--sensor", "d435-pbr", "--sensor-set", "glass_edge_prob=0"]) == 2
     assert not out.exists()
+
+
+def test_paper_rows_are_keyed_by_scene_name():
+    from experiments.study.report import paper_rows
+
+    rows = paper_rows(["glass_obstacles", "glass_door", "glass_partition"])
+    assert rows[0] == "| *RealSense D435 (paper, real robot)* | 10% | 5% | 15% | 10.0% | | |"
+    assert paper_rows(["glass_partition", "indoor_random"])[1] == "| *OptiGeo (paper, real robot)* | 85% |  |  | | |"
+    assert paper_rows(["glass_obstacles_bare"]) == [] and paper_rows(["indoor_random", "glass_obstacles_bare",
+                                                                      "tabletop_glassware"]) == []
+
+
+def test_controllers_pick_the_local_controller_or_a_policy():
+    from planners.config import LOCAL_CONTROLLERS
+
+    for name in LOCAL_CONTROLLERS:
+        assert TrialConfig(controller=name).nav.local_controller == name
+    assert TrialConfig(controller="ppo:p.zip").policy_path == "p.zip" and TrialConfig().policy_path is None
+    for bad in ("dwb", "ppo:", "rpp:x"):
+        with pytest.raises(ValueError, match="controller"):
+            TrialConfig(controller=bad)
+    with pytest.raises(ValueError, match="differs from nav_profile"):
+        TrialConfig(nav_overrides=(("xy_goal_tolerance", 0.5),), nav=TrialConfig().nav)
+    from planners.config import nav_config
+
+    other = nav_config(TrialConfig().nav_profile, {"xy_goal_tolerance": 0.4})
+    assert TrialConfig(nav=other).nav_profile == "custom"  # a stack no profile makes is not filed under one
+    assert TrialConfig(nav=TrialConfig().nav).nav_profile == TrialConfig().nav_profile
+
+
+def test_a_missing_ray_is_refused_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    out = tmp_path / "s"
+    assert main(["study", "--scenes", "glass_partition", "--trials", "1", "--ray", "auto", "--out", str(out)]) == 2
+    assert "ray extra" in capsys.readouterr().err and not out.exists()

@@ -30,7 +30,7 @@ from pathlib import Path
 HELP = "benchmark model params / peak memory / latency / FPS (paper efficiency table)"
 PRECISIONS = ("fp32", "bf16", "fp16")
 RUNTIMES = ("torch", "onnxruntime")
-# The paper's rows for OptiGeo (GPU; tab:efficiency_all in sec/X_suppl.tex).
+# The paper's rows for OptiGeo (GPU; supplement "Efficiency Analysis", table "Efficiency comparison").
 PAPER_ROWS = [
     {"model": "OptiGeo (paper, GPU)", "precision": "fp32", "tokens": 3600, "params_M": 30.1,
      "peak_mem_MB": 1130.0, "latency_ms": 105.50, "fps": 9.48},
@@ -50,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="intra-op threads (default 1: torch's OpenMP pool stalls on a shared, loaded CPU)")
     parser.add_argument("--aspect", type=float, default=1280 / 720, help="input W/H (default ClearGrasp 16:9)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the rows as JSON")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier --json of this command")
 
 
 def _rss_kb(key: str) -> int:
@@ -124,6 +125,9 @@ def _run_worker(job: dict) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+COMMAND = "bench model"
+
+
 def _split(text: str, valid: tuple[str, ...] | None, what: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in items if valid is not None and t not in valid]
@@ -182,6 +186,9 @@ def format_rows(rows: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments.io import claim_output_file, write_output_json
+
+    js = claim_output_file(args.json, COMMAND, flag="--json", force=args.force) if args.json else None
     rows = benchmark(_split(args.models, None, "models"), [int(t) for t in _split(args.tokens, None, "tokens")],
                      _split(args.precision, PRECISIONS, "precision"), _split(args.runtime, RUNTIMES, "runtime"),
                      args.repeats, args.warmup, args.threads, args.aspect)
@@ -190,10 +197,8 @@ def run(args: argparse.Namespace) -> int:
     print(format_rows(rows))
     print("paper (GPU, peak allocated GPU memory):")
     print(format_rows([dict(r, runtime="gpu") for r in PAPER_ROWS]))
-    if args.json:
-        from experiments.io import atomic_write_json
-
-        atomic_write_json(args.json, {"rows": rows, "paper": PAPER_ROWS})
+    if js is not None:
+        write_output_json(js, COMMAND, {"rows": rows, "paper": PAPER_ROWS})
     return 0
 
 

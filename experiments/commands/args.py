@@ -51,3 +51,31 @@ def parse_overrides(items: list[str], flag: str = "--set") -> dict[str, float | 
         except ValueError:
             raise ValueError(f"{flag} {item!r}: value is not a number or true/false") from None
     return out
+
+
+# Sensor-config fields that name the sensor rather than tune it: chosen with --sensor / --preset.
+SENSOR_IDENTITY_FIELDS = ("preset", "kind")
+
+
+def parse_sensor_overrides(items: list[str], flag: str = "--set") -> dict[str, float | bool]:
+    """parse_overrides for a sensor preset's fields; ValueError naming `flag` for a field
+    that names the sensor (preset, kind) instead of tuning it."""
+    out = parse_overrides(items, flag)
+    for key in SENSOR_IDENTITY_FIELDS:
+        if key in out:
+            raise ValueError(f"{flag} {key}=...: {key!r} names the sensor and cannot be overridden; "
+                             "choose the preset with --sensor (or --preset)")
+    return out
+
+
+def load_checkpoint(path: str, flag: str, expect: str | None = None):
+    """optigeo.checkpoint.load_model(path), with any failure to read the user's file (damaged,
+    foreign, a config that is not a mapping) as a ValueError naming `flag` and the file."""
+    from optigeo.checkpoint import load_model
+
+    try:
+        return load_model(path, expect=expect)
+    except (FileNotFoundError, ValueError):
+        raise
+    except Exception as exc:  # torch / pickle-free loaders raise many types on a foreign file
+        raise ValueError(f"{flag} {path}: not a loadable optigeo checkpoint ({type(exc).__name__}: {exc})") from None

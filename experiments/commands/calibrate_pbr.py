@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import time
 
+COMMAND = "calibrate-pbr"
 HELP = "sweep one field of the physically based sensor against the real D435 tabletop frames"
 
 
@@ -20,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first world seed (default 0)")
     parser.add_argument("--real-dir", default=None, help="ClearGrasp real D435 folder (default: data/cleargrasp-real-d435 in this repository)")
     parser.add_argument("--out", default="runs/calibrate_pbr", help="output folder (default runs/calibrate_pbr)")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier run of this command in --out")
 
 
 def parse_sweep(text: str) -> tuple[str, list[float]]:
@@ -36,25 +38,28 @@ def parse_sweep(text: str) -> tuple[str, list[float]]:
 
 def _check(args: argparse.Namespace):
     """Validate everything before any rendering; returns (field, configs per value, seeds)."""
-    from experiments.commands.args import pbr_preset_name, seed_list
+    from experiments.commands.args import SENSOR_IDENTITY_FIELDS, pbr_preset_name, seed_list
+    from experiments.io import claim_output_dir
     from sim.sensors.active_stereo_config import pbr_config
 
+    args.out = claim_output_dir(args.out, COMMAND, force=args.force)
     seeds = seed_list(args)
     pbr_preset_name(args.preset, "--preset")
     field, values = parse_sweep(args.sweep)
+    if field in SENSOR_IDENTITY_FIELDS:
+        raise ValueError(f"--sweep {field}=...: {field!r} names the sensor; sweep one of its parameters")
     return field, [pbr_config(args.preset, **{field: v}) for v in values], seeds
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from experiments.calibration.fit import TABLETOP, loss, mean_stats, real_ranges, render_groups
     from experiments.calibration.real import REAL_DIR, SENSOR_STATS, SIM_RANGE, real_stats
-    from experiments.io import atomic_write_json, ensure_writable_dir
+    from experiments.io import create_output_dir
+    from optigeo.atomic import atomic_write_json
 
     field, configs, seeds = _check(args)
     real = real_stats(args.real_dir or REAL_DIR)
-    out = ensure_writable_dir(Path(args.out))
     ranges = real_ranges(real)
     real_mean = {s: sum(f[s] for f in real.values()) / len(real) for s in SENSOR_STATS}
     t0 = time.perf_counter()
@@ -81,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
               + f"{fmt(real_mean[stat]):>11}{fmt(lo) + ' - ' + fmt(hi):>18}")
     print(f"  {'loss vs real mean':<18}" + "".join(f"{r['loss']:>20.2f}" for r in rows))
     print(f"nearest the real frames: {field}={best['value']:g}. The {args.preset} preset is unchanged.")
+    out = create_output_dir(args.out, COMMAND)
     atomic_write_json(out / "calibrate_pbr.json", {
         "preset": args.preset, "field": field, "seeds": seeds, "rows": rows, "best": best["value"],
         "real_mean": real_mean, "real_range": {k: list(v) for k, v in ranges.items()}, "seconds": seconds})

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import time
 
+COMMAND = "calibrate-range"
 HELP = "glass returns by range on the study scenes: parametric sensor vs the physically based one"
 
 
@@ -27,34 +28,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="change a field of the physically based preset (repeatable), e.g. "
                              "--against-set glass_scatter=0.05")
     parser.add_argument("--out", default="runs/calibrate_range", help="output folder (default runs/calibrate_range)")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier run of this command in --out")
 
 
 def _check(args: argparse.Namespace):
     """Validate everything before any rendering; returns (preset cfg, changed cfg or None, pbr cfg,
     scenes, seeds)."""
-    from experiments.commands.args import pbr_preset_name, scene_list, seed_list
-    from experiments.commands.args import parse_overrides
+    from experiments.commands.args import parse_sensor_overrides, pbr_preset_name, scene_list, seed_list
+    from experiments.io import claim_output_dir
     from sim.sensors import sensor_config
     from sim.sensors.active_stereo_config import pbr_config
     from worlds import STUDY_WORLDS
 
+    args.out = claim_output_dir(args.out, COMMAND, force=args.force)
     seeds = seed_list(args)
     base = sensor_config(args.preset)
-    overrides = parse_overrides(args.set)
+    overrides = parse_sensor_overrides(args.set)
     changed = base.replaced(**overrides) if overrides else None
-    pbr = pbr_config(pbr_preset_name(args.against, "--against"), **parse_overrides(args.against_set, "--against-set"))
+    pbr = pbr_config(pbr_preset_name(args.against, "--against"),
+                     **parse_sensor_overrides(args.against_set, "--against-set"))
     return base, changed, pbr, scene_list(args.scenes, STUDY_WORLDS, "{s} is not a study scene"), seeds
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from experiments.calibration.edge_range import DEPTH_BINS, format_table, parametric_depths, render_views, return_table
-    from experiments.io import atomic_write_json, ensure_writable_dir
+    from experiments.io import create_output_dir
+    from optigeo.atomic import atomic_write_json
     from sim.camera import CameraSpec
 
     base, changed, pbr_cfg, scenes, seeds = _check(args)
-    out = ensure_writable_dir(Path(args.out))
     t0 = time.perf_counter()
     views = render_views(scenes, seeds, pbr_cfg, CameraSpec())
     pbr_name = " ".join([args.against] + args.against_set)
@@ -73,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         return [{"scene": k[0], "depth": [DEPTH_BINS[k[1]], DEPTH_BINS[k[1] + 1]], "group": k[2], "measure": k[3],
                  "percent": v[0], "pixels": v[1]} for k, v in sorted(table.items())]
 
+    out = create_output_dir(args.out, COMMAND)
     atomic_write_json(out / "calibrate_range.json", {
         "scenes": scenes, "seeds": seeds, "views": len(views), "seconds": seconds,
         "sensors": {name: {"config": cfg.to_dict(), "table": rows(tables[name])}

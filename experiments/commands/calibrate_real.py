@@ -11,6 +11,7 @@ import numpy as np
 
 HELP = "compare a simulated depth sensor on tabletop glassware with 4 real D435 frames (--study: study scenes)"
 SOURCES = ("worlds", "synthetic")
+COMMAND = "calibrate-real"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "analytic glass-cylinder proxy of sim.sensors.synthetic")
     parser.add_argument("--real-dir", default=None, help="ClearGrasp real D435 folder (default: data/cleargrasp-real-d435 in this repository)")
     parser.add_argument("--json", default=None, help="also write the table rows to this JSON file")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier --json of this command")
     parser.add_argument("--study", action="store_true",
                         help="instead: the navigation acceptance table on glass_door, glass_partition and "
                              "glass_obstacles (views[0] and a closer view), seeds seed..seed+study-seeds-1")
@@ -63,9 +65,11 @@ def synthetic_frames(n_scenes: int, seed: int) -> list:
 
 def run(args: argparse.Namespace) -> int:
     from experiments.calibration.real import REAL_DIR, compare, format_table, real_stats, sim_stats
-    from experiments.commands.args import parse_overrides
+    from experiments.commands.args import parse_sensor_overrides
+    from experiments.io import claim_output_file
     from sim.sensors import DepthSensor, sensor_config
 
+    args.json = claim_output_file(args.json, COMMAND, flag="--json", force=args.force) if args.json else None
     if args.scenes < 1:
         raise ValueError(f"--scenes={args.scenes}: expected at least 1")
     if args.seed < 0:
@@ -74,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         if args.set:
             raise ValueError("--set applies to the tabletop comparison, not to --study")
         return run_study(args)
-    sensor = DepthSensor(sensor_config(args.preset, **parse_overrides(args.set)))
+    sensor = DepthSensor(sensor_config(args.preset, **parse_sensor_overrides(args.set)))
     real = real_stats(args.real_dir or REAL_DIR)
     frames = (world_frames if args.source == "worlds" else synthetic_frames)(args.scenes, args.seed)
     depths = [sensor.measure(f, np.random.default_rng([args.seed, i, 0x5E45])) for i, f in enumerate(frames)]
@@ -83,10 +87,10 @@ def run(args: argparse.Namespace) -> int:
           f"(seed {args.seed}); real: {len(real)} ClearGrasp D435 frames; truth 0.3-1.3 m")
     print(format_table(rows))
     if args.json:
-        from experiments.io import atomic_write_json
+        from experiments.io import write_output_json
 
-        atomic_write_json(args.json, {"preset": sensor.cfg.to_dict(), "source": args.source,
-                                      "scenes": args.scenes, "seed": args.seed, "rows": rows})
+        write_output_json(args.json, COMMAND, {"preset": sensor.cfg.to_dict(), "source": args.source,
+                                               "scenes": args.scenes, "seed": args.seed, "rows": rows})
     # exit 1 when a sensor statistic misses the real range, so scripts can gate on it
     return 0 if all(r["in_range"] for r in rows if r["sensor_stat"]) else 1
 
@@ -104,8 +108,7 @@ def run_study(args: argparse.Namespace) -> int:
           "views: start = views[0] (robot camera), closer = the same camera moved until the glass is 1.2 m ahead")
     print(format_study(rows))
     if args.json:
-        from experiments.io import atomic_write_json
+        from experiments.io import write_output_json
 
-        atomic_write_json(args.json, {"preset": args.preset, "seeds": list(seeds),
-                                      "rows": rows})
+        write_output_json(args.json, COMMAND, {"preset": args.preset, "seeds": list(seeds), "rows": rows})
     return 0 if all(r["passes"] for r in rows) else 1

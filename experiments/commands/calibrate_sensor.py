@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import time
 
+COMMAND = "calibrate-sensor"
 HELP = "fit the parametric depth sensor to the physically based one (d435-pbr) on glass scenes"
 
 
@@ -25,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sweeps", type=int, default=2, help="coordinate-search sweeps (default 2)")
     parser.add_argument("--real-dir", default=None, help="ClearGrasp real D435 folder (default: data/cleargrasp-real-d435 in this repository)")
     parser.add_argument("--out", default="runs/calibrate_sensor", help="output folder (default runs/calibrate_sensor)")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier run of this command in --out")
 
 
 def _check(args: argparse.Namespace):
@@ -33,8 +35,10 @@ def _check(args: argparse.Namespace):
     from sim.camera import CameraSpec, parse_size
     from sim.sensors import sensor_config
     from sim.sensors.active_stereo_config import pbr_config
+    from experiments.io import claim_output_dir
     from worlds import WORLDS
 
+    args.out = claim_output_dir(args.out, COMMAND, force=args.force)
     seeds = seed_list(args)
     if args.sweeps < 1:
         raise ValueError(f"--sweeps={args.sweeps}: expected at least 1")
@@ -48,12 +52,12 @@ def _check(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
-    from pathlib import Path
 
     from experiments.calibration.fit import (FrameGroup, depth_range_for, fit_parametric, format_rows,
                                               group_stats, mean_stats, real_ranges, render_groups)
     from experiments.calibration.real import REAL_DIR, real_stats
-    from experiments.io import atomic_write_json
+    from experiments.io import create_output_dir
+    from optigeo.atomic import atomic_write_json
 
     base, pbr_cfg, scenes, size, seeds = _check(args)
     real = real_ranges(real_stats(args.real_dir or REAL_DIR))
@@ -79,8 +83,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"loss {fit.loss_before:.2f} -> {fit.loss_after:.2f} ({fit.evaluations} parametric runs); "
           f"{t_render:.0f} s rendering, {t_total:.0f} s total. The {args.preset} preset is unchanged.")
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = create_output_dir(args.out, COMMAND)
     atomic_write_json(out / "calibrate_sensor.json", _finite_or_none({
         "preset": args.preset, "against": args.against, "scenes": scenes, "seeds": seeds, "size": list(size),
         "base": base.to_dict(), "pbr": pbr_cfg.to_dict(), "fitted": fit.params,

@@ -11,14 +11,17 @@ DEFAULT_STUDENT = Path("models/optigeo-student.onnx")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--out", default="runs/demo", help="output folder (replaced)")
+    parser.add_argument("--out", default="runs/demo", help="output folder (an earlier demo there is continued; "
+                                                           "--force starts it over)")
     parser.add_argument("--trials", type=int, default=3, help="trials per scene")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--student", default=str(DEFAULT_STUDENT), help="ONNX student model, if present")
+    parser.add_argument("--force", action="store_true", help="start over in an earlier demo's --out "
+                                                             "(removes only the demo's own files)")
 
 
 def run(args) -> int:
-    import shutil
+    import sys
 
     from experiments.study.runner import StudyConfig, run_study
 
@@ -27,13 +30,18 @@ def run(args) -> int:
         sources.append(f"student:{args.student}")
     else:
         print(f"demo: no student model at {args.student}; running sensor and oracle only")
-    out = Path(args.out)
-    if out.exists():
-        shutil.rmtree(out)
-    cfg = StudyConfig(trials=args.trials, sources=tuple(sources), workers=args.workers)
-    results = run_study(cfg, out)
+    cfg = StudyConfig(trials=args.trials, sources=tuple(sources), workers=args.workers)  # validates first
+    try:
+        results = run_study(cfg, args.out, resume=not args.force, force=args.force, command="demo")
+    except ValueError as exc:
+        if str(exc).startswith("--resume"):
+            raise ValueError(f"{exc} (or pass --force to start the demo over)") from None
+        raise
     for source, s in results["sources"].items():
-        lo, hi = s["ci95"]
+        lo, hi = s["ci95"] or (0.0, 0.0)  # None: every trial errored
         print(f"{source:32s} {s['success']}/{s['trials']} success ({100 * lo:.0f}-{100 * hi:.0f}% CI)")
-    print(f"demo report: {out / 'report.md'}")
+    print(f"demo report: {Path(args.out) / 'report.md'}")
+    if results["errors"]:
+        print(f"demo: {results['errors']} trials errored (see the report); rerun to retry them", file=sys.stderr)
+        return 1
     return 0

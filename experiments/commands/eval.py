@@ -28,10 +28,10 @@ Protocol:
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
+COMMAND = "eval"
 HELP = "evaluate a model (.onnx | .pt | sensor) on a dataset folder: depth metrics per region"
 REGIONS = ("all", "transparent", "opaque")
 ALIGNS = ("auto", "scale_shift", "scale", "none")
@@ -40,7 +40,9 @@ COLUMNS = (("coverage", "cover"), ("abs_rel", "AbsRel"), ("delta_1.05", "d1.05")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", required=True, help="model.onnx | checkpoint.pt | sensor")
+    parser.add_argument("--model", required=True,
+                        help="model.onnx | checkpoint.pt | sensor | student[:M.onnx] | custom:M.onnx | "
+                             "custom:module:callable (the study's source specs)")
     parser.add_argument("--data", required=True, help="dataset folder (frames, cleargrasp, transcg or moge layout)")
     parser.add_argument("--align", default="auto", choices=ALIGNS, help="prediction alignment (default auto)")
     parser.add_argument("--regions", default="all,transparent,opaque", help=f"comma list of {REGIONS}")
@@ -48,37 +50,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=1, help="inference threads (default 1)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate only the first N frames")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write results as JSON")
+    parser.add_argument("--force", action="store_true", help="overwrite an earlier --json of this command")
+
+
+def _checkpoint_predictor(path: str, tokens: int, threads: int):
+    import torch
+
+    from experiments.commands.args import load_checkpoint
+    from optigeo.runtime import solve_shift
+
+    torch.set_num_threads(threads)
+    net = load_checkpoint(path, "--model")
+
+    def predict(s):
+        out = net.infer(s.rgb, num_tokens=tokens)
+        shift = solve_shift(out["points"], s.K, out["mask"] if out["mask"].any() else np.ones_like(out["mask"]))
+        return out["depth"] + shift
+    return predict, net.config.output
 
 
 def make_predictor(spec: str, tokens: int, threads: int):
-    """Return (predict(sample) -> depth HxW float32 (0/inf/NaN = no return), output_type)."""
-    if spec == "sensor":
+    """Return (predict(sample) -> (depth HxW float32 (0/inf/NaN = no return), output kind), output kind or
+    None when only the first frame tells). `spec` is parsed by planners.depth_sources.parse_model_spec,
+    the study's parser: sensor, student[:M.onnx], custom:M.onnx, custom:module:callable, M.onnx, C.pt."""
+    from planners.depth_sources import callable_predictor, parse_model_spec
+
+    try:
+        m = parse_model_spec(spec)
+    except ValueError as exc:
+        raise ValueError(f"--model {spec!r}: {exc}") from None
+    if m.kind == "sensor":
         def predict(s):
             if s.sensor_depth is None:
                 raise ValueError(f"--model sensor: sample {s.name} has no sensor depth in this dataset")
-            return s.sensor_depth
+            return s.sensor_depth, "metric"
         return predict, "metric"
-    path = Path(spec)
-    if path.suffix == ".onnx":
+    if m.kind == "oracle":
+        raise ValueError("--model oracle: the ground truth would be scored against itself; "
+                         "give a model or 'sensor'")
+    if m.kind == "onnx":
         from optigeo.runtime import OnnxDepthModel
 
-        model = OnnxDepthModel(path, threads=threads)
-        return (lambda s: model.infer(s.rgb, s.K).depth), model.output_type
-    if path.suffix in (".pt", ".pth"):
-        import torch
-
-        from optigeo.checkpoint import load_model
-        from optigeo.runtime import solve_shift
-
-        torch.set_num_threads(threads)
-        net = load_model(path)
-
-        def predict(s):
-            out = net.infer(s.rgb, num_tokens=tokens)
-            shift = solve_shift(out["points"], s.K, out["mask"] if out["mask"].any() else np.ones_like(out["mask"]))
-            return out["depth"] + shift
-        return predict, net.config.output
-    raise ValueError(f"--model {spec!r}: expected a .onnx file, a .pt checkpoint or 'sensor'")
+        model = OnnxDepthModel(m.target, threads=threads)
+        kind = model.output_type
+        return (lambda s: (model.infer(s.rgb, s.K).depth, kind)), kind
+    if m.kind == "checkpoint":
+        fn, kind = _checkpoint_predictor(m.target, tokens, threads)
+        return (lambda s: (fn(s), kind)), kind
+    fn = callable_predictor(m.target)
+    return (lambda s: fn(s.rgb, s.K)), None
 
 
 def _aligned(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, align: str) -> np.ndarray:
@@ -153,21 +173,43 @@ def evaluate(model: str, data: str, align: str = "auto", regions=REGIONS, tokens
     from optigeo.readers import SampleDataset
 
     bad = [r for r in regions if r not in REGIONS]
-    if bad:
-        raise ValueError(f"--regions: unknown {bad}; valid: {list(REGIONS)}")
+    if bad or not regions:
+        raise ValueError(f"--regions: unknown {bad or regions}; valid: {list(REGIONS)}")
+    if limit is not None and limit < 1:
+        raise ValueError(f"--limit={limit}: expected at least 1 frame")
+    if align not in ALIGNS:
+        raise ValueError(f"--align {align!r}: expected one of {list(ALIGNS)}")
     ds = SampleDataset(data)
     predict, output_type = make_predictor(model, tokens, threads)
-    used_align = ("none" if output_type == "metric" else "scale_shift") if align == "auto" else align
     per_frame = {}
+    used_align = align
     for i in range(len(ds) if limit is None else min(limit, len(ds))):
-        s = ds[i]
-        per_frame[s.name] = frame_metrics(predict(s), s, used_align, list(regions))
+        s = _sample(ds, i, data)
+        pred, kind = predict(s)
+        output_type = output_type or kind
+        used_align = ("none" if output_type == "metric" else "scale_shift") if align == "auto" else align
+        per_frame[s.name] = frame_metrics(pred, s, used_align, list(regions))
     config = {"model": model, "data": str(data), "layout": ds.layout, "align": used_align,
               "output_type": output_type, "tokens": tokens, "regions": list(regions)}
     return {"config": config, "summary": summarise(per_frame), "frames": per_frame}
 
 
+def _sample(ds, i: int, data):
+    """ds[i]; a damaged frame file (corrupt .npy / .npz / image, for which numpy and
+    zipfile raise their own exception types) becomes a ValueError naming the frame."""
+    import pickle
+    import zipfile
+
+    try:
+        return ds[i]
+    except (ValueError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:
+        raise ValueError(f"{data}: frame {ds.names[i]!r} cannot be read: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
+    from experiments.io import claim_output_file
+
+    js = claim_output_file(args.json, COMMAND, flag="--json", force=args.force) if args.json else None
     regions = [r.strip() for r in args.regions.split(",") if r.strip()]
     result = evaluate(args.model, args.data, args.align, regions, args.tokens, args.threads, args.limit)
     c = result["config"]
@@ -177,9 +219,9 @@ def run(args: argparse.Namespace) -> int:
     failed = {name: f["error"] for name, f in result["frames"].items() if "error" in f}
     for name, why in failed.items():
         print(f"frame {name} not scored: {why}")
-    if args.json:
-        from experiments.io import atomic_write_json
+    if js is not None:
+        from experiments.io import write_output_json
 
-        atomic_write_json(args.json, result)
+        write_output_json(js, COMMAND, result)
         print(f"wrote {args.json}")
     return 0

@@ -25,15 +25,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from experiments.io import atomic_write_json, ensure_writable_dir
 from experiments.datagen.render_frame import RENDERERS, check_renderer
+from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
+from optigeo.atomic import atomic_write_json
 from optigeo.frames import write_index
 
 Subset = Literal["object", "general"]
@@ -156,20 +157,7 @@ def make_renderer(cfg: TargetedConfig, model, camera, seed: int):
 
 
 ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json")
-
-
-def _clean_partial(folder: Path, names: tuple[str, ...] | None = None) -> None:
-    """Remove temporaries a killed run left: atomic writes use siblings named
-    `.<name>.<random>.tmp` (files) or `.<name>.tmp-<random>` / `.<name>.old-<random>`
-    (frame folders). `names` limits it to those targets (the dataset root may
-    hold the user's own dot files)."""
-    if not folder.is_dir():
-        return
-    for p in folder.iterdir():
-        if not (p.name.startswith(".") and (".tmp" in p.name or ".old-" in p.name)):
-            continue
-        if names is None or any(p.name.startswith(f".{n}.") for n in names):
-            shutil.rmtree(p) if p.is_dir() else p.unlink()
+COMMAND = "gen-targeted"
 
 
 def render_scene(cfg: TargetedConfig, out: Path, subset: str, scene: int, bar=None) -> dict:
@@ -182,7 +170,7 @@ def render_scene(cfg: TargetedConfig, out: Path, subset: str, scene: int, bar=No
 
     world, views, attempts = build_scene(cfg, subset, scene)
     folder = out / scene_dir(subset, scene)
-    _clean_partial(folder)
+    clean_partial(folder)
     data = mujoco.MjData(world.model)
     mujoco.mj_forward(world.model, data)
     records = []
@@ -224,22 +212,38 @@ def _scene_done(out: Path, subset: str, scene: int) -> dict | None:
     return info if all((out / r["frame"]).is_dir() for r in info["views"]) else None
 
 
+def _is_old_set(path: Path) -> bool:
+    """An unmarked folder holding only a targeted set's own entries (made before markers)."""
+    own = set(ROOT_FILES) | set(SUBSETS)
+    return (path / "gen_config.json").is_file() and all(
+        e in own or (e.startswith(".") and ".tmp" in e) for e in os.listdir(path))
+
+
 def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = True) -> dict:
     """Render (or finish) the targeted set in `out`; return its dataset.json content.
 
+    `out` must be new, empty, or a targeted set of the same config (it is then finished).
+
     Raises:
-        ValueError: `out` holds a set made with another config, or the renderer is missing.
+        ValueError: `out` holds a set made with another config or is not gen-targeted's
+            (experiments.io), or the renderer is missing.
         PermissionError / NotADirectoryError: `out` cannot be written.
     """
     from tqdm import tqdm
 
+    out = claim_output_dir(out, COMMAND, resume=True, adopt=_is_old_set)
     check_renderer(cfg.renderer, _spp(cfg))
-    out = ensure_writable_dir(out)
     config_path = out / "gen_config.json"
-    if config_path.exists() and json.loads(config_path.read_text()) != asdict(cfg):
-        raise ValueError(f"{out} holds a targeted set made with another config ({config_path}); "
-                         "use another --out or the same options")
-    _clean_partial(out, ROOT_FILES)
+    if config_path.exists():
+        try:
+            same = json.loads(config_path.read_text()) == asdict(cfg)
+        except ValueError:
+            same = False
+        if not same:
+            raise ValueError(f"{out} holds a targeted set made with another config ({config_path}); "
+                             "use another --out or the same options")
+    create_output_dir(out, COMMAND)
+    clean_partial(out, ROOT_FILES + (MARKER,))
     atomic_write_json(config_path, asdict(cfg))
     bar = tqdm(total=len(cfg.subsets) * cfg.scenes * cfg.views, desc="views", unit="view", disable=not progress)
     scenes: dict[str, list[dict]] = {}

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import errno
+import json
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from experiments.io import ensure_writable_dir
+from experiments.io import MARKER, OutputRefused, claim_output_dir, clean_partial, owned_entries, read_marker
 
 RendererName = Literal["mujoco", "mitsuba"]
 DEFAULT_SPP = 64  # Mitsuba samples per pixel when none is given
+COMMAND = "render"
+# Everything `optigeo render` writes in its frame folder (optigeo.frames + preview + marker)
+RENDER_FILES = frozenset({"rgb.png", "depth.npy", "sensor_depth.npy", "masks.npz", "meta.json", "world.xml",
+                          "preview.png", MARKER})
 
 
 def _mujoco_renderer(model, camera, spp: int | None, seed: int):
@@ -59,13 +65,19 @@ def sensor_rng(seed: int, frame: int = 0) -> np.random.Generator:
 def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str | None = "d435",
                        size: tuple[int, int] = (424, 240), view: int = 0,
                        sensor_overrides: dict | None = None, renderer: RendererName = "mujoco",
-                       spp: int | None = None) -> Path:
+                       spp: int | None = None, force: bool = False) -> Path:
     """Build a world, render `views[view]`, simulate `sensor`, write the frame folder `out`.
 
     `renderer` is "mujoco" (raster) or "mitsuba" (path tracer, `spp` samples per
     pixel, default DEFAULT_SPP; meta.json records spp and the Mitsuba variant).
     Every input is validated before anything is written; the folder appears whole
-    or not at all.
+    (with `optigeo render`'s marker) or not at all. `out` must be new or empty; an
+    earlier render's folder is replaced only with `force`, and only when it holds
+    nothing but what render wrote.
+
+    Raises:
+        ValueError: a bad input, or `out` is not render's to write (experiments.io).
+        OSError naming `out`: the frame cannot be written (disk full, read-only).
     """
     import mujoco
 
@@ -76,11 +88,16 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
 
     from experiments.datagen.preview import preview_png
 
+    out = claim_output_dir(out, COMMAND, force=force)
+    if read_marker(out) is not None:
+        foreign = [e for e in owned_entries(out) if e not in RENDER_FILES]
+        if foreign:
+            raise OutputRefused(f"output folder {str(out)!r} holds files `optigeo render` did not write "
+                                f"({', '.join(foreign[:5])}); it replaces the whole frame folder, so it is not "
+                                "overwritten even with --force: move them or choose another --out")
     check_renderer(renderer, spp)
     camera = CameraSpec(*size)
     cfg = any_sensor_config(sensor, **(sensor_overrides or {})) if sensor else None
-    out = Path(out)
-    ensure_writable_dir(out.parent)
     world = build_world(world_name, seed)
     if not 0 <= view < len(world.views):
         raise ValueError(f"view {view} out of range: world {world_name!r} has {len(world.views)} views")
@@ -107,6 +124,13 @@ def render_world_frame(world_name: str, seed: int, out: str | Path, sensor: str 
     }
     title = f"{world_name} seed {seed} view {view} - sensor {sensor or 'none'}"
     preview = preview_png(frame.rgb, frame.depth, sensor_depth, masks, title)
-    return write_frame(out, frame.rgb, frame.depth, frame.K, meta, sensor_depth=sensor_depth, masks=masks,
-                       world_xml=world.xml, T_world_cam=frame.T_world_cam,
-                       extra_files={"preview.png": preview})
+    marker = (json.dumps({"command": COMMAND}, indent=2, sort_keys=True) + "\n").encode()
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)  # only now: every input was valid
+        clean_partial(out.parent, [out.name])  # what a killed render left beside the frame
+        return write_frame(out, frame.rgb, frame.depth, frame.K, meta, sensor_depth=sensor_depth, masks=masks,
+                           world_xml=world.xml, T_world_cam=frame.T_world_cam,
+                           extra_files={"preview.png": preview, MARKER: marker})
+    except OSError as exc:  # disk full, read-only; cv2.imwrite reports a failure without errno
+        code = exc.errno if exc.errno is not None else errno.EIO
+        raise OSError(code, f"cannot write frame folder {out}: {exc.strerror or exc}", str(out)) from None

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from experiments.io import atomic_write_bytes
+from optigeo.atomic import atomic_write_bytes
 
-OUTCOME_COLOURS = {"success": "#2ca02c", "collision": "#d62728", "timeout": "#ff7f0e", "error": "#7f7f7f"}
+OUTCOME_COLOURS = {"success": "#2ca02c", "collision": "#d62728", "timeout": "#ff7f0e", "gave_up": "#9467bd",
+                   "error": "#7f7f7f"}
 GLASS_RGB = (0.35, 0.75, 1.0)
 WALL_RGB = (0.25, 0.25, 0.25)
 MAX_COLUMNS = 10

@@ -1,8 +1,16 @@
-"""Success statistics: Wilson intervals and SPL summaries."""
+"""Success statistics: Wilson intervals and SPL summaries.
+
+An errored trial (the source, the code or the machine failed, not the robot) is
+not a failure of the robot: rates, intervals and SPL count only the trials that
+ran to an outcome (`trials`); `errors` and `outcomes["error"]` say how many are
+missing, and a study with errors says so in its summary.
+"""
 
 from __future__ import annotations
 
 import math
+
+from experiments.study.trial import OUTCOMES
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -17,13 +25,14 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def summarise(trials: list[dict], sources: list[str], scenes: list[str]) -> dict:
-    """The `sources` block of results.json (DESIGN.md)."""
+    """The `sources` block of results.json (docs/results-format.md)."""
     out = {}
     for source in sources:
-        rows = [t for t in trials if t["source"] == source]
+        every = [t for t in trials if t["source"] == source]
+        outcomes = {o: sum(t["outcome"] == o for t in every) for o in OUTCOMES}
+        rows = [t for t in every if t["outcome"] != "error"]
         n = len(rows)
         k = sum(t["outcome"] == "success" for t in rows)
-        outcomes = {o: sum(t["outcome"] == o for t in rows) for o in ("success", "collision", "timeout", "error")}
         by_class: dict[str, int] = {}
         for t in rows:
             if t["outcome"] == "collision":
@@ -39,5 +48,6 @@ def summarise(trials: list[dict], sources: list[str], scenes: list[str]) -> dict
             "ci95": list(wilson_interval(k, n)) if n else None,
             "spl": sum(t["spl"] for t in rows) / n if n else None,
             "per_scene": per_scene, "outcomes": outcomes, "collisions_by_class": by_class,
+            "errors": outcomes["error"],
         }
     return out

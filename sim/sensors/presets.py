@@ -1,6 +1,6 @@
 """Named sensor presets and `sensor_config(preset, **overrides)`.
 
-Values follow the manufacturers' data sheets and the literature (see NOTES.md):
+Values follow the manufacturers' data sheets and the literature (docs/sensors.md):
 D435 baseline 50 mm, min-Z 0.28 m; D455 baseline 95 mm, min-Z ~0.52 m;
 subpixel accuracy ~0.08 px; Azure-Kinect-like ToF with the Nguyen et al. (2012)
 noise law, multipath at concave corners and low-signal dropout at range.
