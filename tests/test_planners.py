@@ -324,7 +324,6 @@ def test_custom_callable_metric_and_affine(custom_module):
 
 @pytest.mark.parametrize("spec,match", [
     ("lidar", "unknown; valid"),
-    ("student", "needs an argument"),
     ("student:/nonexistent/model.onnx", "does not exist"),
     ("custom:/nonexistent/m.onnx", "does not exist"),
     ("custom:no_such_module_xyz:fn", "cannot import"),

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, fields
 from typing import Literal
 
 from planners.config import NavConfig, nav_config
+from experiments.study.trial import TrialConfig
 
 # Scenes with a start pose and a goal (the study scenes and the bare variant).
 ENV_SCENES: tuple[str, ...] = ("glass_door", "glass_partition", "glass_obstacles", "glass_obstacles_bare")
@@ -116,7 +117,6 @@ class GlassNavConfig:
 
     def trial_config(self):
         """The study's TrialConfig with this camera, sensor, rates, time limit and stack."""
-        from experiments.study.trial import TrialConfig
 
         cfg = TrialConfig(sensor=self.sensor, width=self.width, height=self.height, fovy_deg=self.fovy_deg,
                           time_limit=self.time_limit, control_rate=self.control_rate,

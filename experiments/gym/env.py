@@ -11,6 +11,8 @@ from experiments.gym.config import TRAIN_SEED_HI, TRAIN_SEED_LO, GlassNavConfig
 from experiments.gym.observation import action_space, observation_space, observe, to_command
 from experiments.gym.reward import RewardTerms, episode_potential
 from experiments.study.episode import Episode
+from experiments.study.video_panel import video_panel
+from planners.depth_sources import make_depth_source
 from worlds import STUDY_WORLDS
 
 
@@ -72,7 +74,6 @@ class GlassNavEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']} or None")
         self.cfg = GlassNavConfig.from_kwargs(**kwargs)
-        from planners.depth_sources import make_depth_source
 
         make_depth_source(self.cfg.source)  # a bad source fails here, not at the first reset
         self.render_mode = render_mode
@@ -141,7 +142,6 @@ class GlassNavEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array" or self.episode is None or self.episode.last_observation is None:
             return None
-        from experiments.study.video_panel import video_panel
 
         obs = self.episode.last_observation
         return video_panel(obs.frame.rgb, obs.sensor_depth, self._depth, self.episode.nav.debug(), self.episode.pose)

@@ -16,6 +16,8 @@ import numpy as np
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
+from worlds.static_map import footprint_map
+
 
 class RewardTerms(NamedTuple):
     """One step's reward terms; `total` is their sum."""
@@ -87,7 +89,6 @@ def episode_potential(kind: str, episode, clearance: float) -> Potential:
     circumscribed radius: paths that a 0.7 m long base can turn on)."""
     if kind == "euclidean":
         return Potential(kind, episode.world.goal)
-    from worlds.static_map import footprint_map
 
     truth = footprint_map(episode.world.model)
     return Potential(kind, episode.world.goal, truth.occupied, truth.origin, truth.resolution, clearance)

@@ -22,7 +22,7 @@ from typing import Callable
 from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
 from experiments.pipeline.config import PipelineConfig
 from experiments.pipeline.steps import DONE_FILE, TRAIN_CONFIG, Step, build_steps, commands
-from experiments.study.runner import _git_commit
+from experiments.study.runner import git_commit
 from optigeo.atomic import atomic_write_bytes, atomic_write_json
 
 COMMAND = "pipeline"
@@ -75,7 +75,7 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
     steps = build_steps(cfg, out)
     create_output_dir(out, COMMAND)
     clean_partial(out, ("pipeline.json", "report.md", MARKER))
-    git = _git_commit()
+    git = git_commit()
     t0 = time.perf_counter()
     records = []
     for step in steps:

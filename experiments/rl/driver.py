@@ -21,6 +21,9 @@ from typing import Callable
 import numpy as np
 
 from planners.types import Command
+from experiments.gym.observation import observe, to_command
+from experiments.rl.train import load_env_config
+from experiments.study.trial import POLICY_LOADERS
 
 Driver = Callable[[object, "np.ndarray | None", "np.ndarray | None", "np.ndarray | None"], Command]
 
@@ -35,7 +38,6 @@ class PolicyDriver:
         self._action = None
 
     def __call__(self, episode, depth, K, T) -> Command:
-        from experiments.gym.observation import observe, to_command
 
         if episode is not self._episode or episode.steps == 0:  # a new trial
             self._episode, self._depth, self._action = episode, None, None
@@ -59,7 +61,6 @@ def load_driver(path: str | Path) -> PolicyDriver:
     import torch
     from stable_baselines3 import PPO
 
-    from experiments.rl.train import load_env_config
 
     path = Path(path)
     if not path.is_file():
@@ -72,7 +73,6 @@ def load_driver(path: str | Path) -> PolicyDriver:
 
 def _register() -> None:
     """Make `--controller ppo:PATH` load through this module (the study does not import RL)."""
-    from experiments.study.trial import POLICY_LOADERS
 
     POLICY_LOADERS["ppo"] = load_driver
 

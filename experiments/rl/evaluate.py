@@ -12,8 +12,17 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from tqdm import tqdm
 
 from experiments.gym.config import GlassNavConfig
+from experiments.gym.env import GlassNavEnv
+from experiments.gym.observation import action_space
+from experiments.io import atomic_write_json
+from experiments.rl.config import PPOConfig
+from experiments.rl.train import load_env_config
+from experiments.study.stats import wilson_interval
+from experiments.study.trial import trial_seed
+from planners.config import DEFAULT_NAV_PROFILE, nav_config
 
 RANDOM = "random"
 
@@ -42,8 +51,6 @@ def _policy(policy: str, cfg: GlassNavConfig, seed: int) -> tuple[Callable[[dict
     """(obs -> action, the environment config the policy acts in): the trained setup (a
     random policy: PPOConfig's) on `cfg`'s scene, source, camera, stack and time limit."""
     if policy == RANDOM:
-        from experiments.gym.observation import action_space
-        from experiments.rl.config import PPOConfig
 
         trained = PPOConfig().env_config()
         space = action_space(trained)
@@ -52,7 +59,6 @@ def _policy(policy: str, cfg: GlassNavConfig, seed: int) -> tuple[Callable[[dict
     else:
         from stable_baselines3 import PPO
 
-        from experiments.rl.train import load_env_config
 
         path = Path(policy)
         if not path.is_file():
@@ -75,16 +81,12 @@ def evaluate(policy: str, scene: str, trials: int, seed: int = 0, source: str = 
     """
     import torch
 
-    from experiments.gym.env import GlassNavEnv
-    from experiments.study.stats import wilson_interval
-    from experiments.study.trial import trial_seed
 
     if not 1 <= trials <= 10_000:
         raise ValueError(f"--trials {trials}: expected 1..10000")
     if seed < 0:
         raise ValueError(f"--seed {seed}: expected >= 0")
     torch.set_num_threads(1)
-    from planners.config import DEFAULT_NAV_PROFILE, nav_config
 
     profile = nav_profile or DEFAULT_NAV_PROFILE
     # the study's camera and sensor
@@ -116,13 +118,11 @@ def evaluate(policy: str, scene: str, trials: int, seed: int = 0, source: str = 
 
 
 def _progress(total: int, what: str):
-    from tqdm import tqdm
 
     return tqdm(total=total, desc=f"eval {what}", unit="episode")
 
 
 def write_result(result: EvalResult, path: str | Path) -> None:
     """eval.json: the result with every episode."""
-    from experiments.io import atomic_write_json
 
     atomic_write_json(path, json.loads(json.dumps(asdict(result))))

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -17,6 +18,10 @@ from pathlib import Path
 
 from experiments.gym.config import GlassNavConfig
 from experiments.rl.config import PPOConfig
+from experiments.gym.env import GlassNavEnv
+from experiments.io import atomic_write_json, ensure_writable_dir
+from experiments.study.runner import git_commit
+from planners.depth_sources import make_depth_source
 
 
 @dataclass(frozen=True)
@@ -33,7 +38,6 @@ def _make(env_cfg: dict):
     """An env factory for the vector env (module-level, so subprocesses can unpickle it)."""
     from stable_baselines3.common.monitor import Monitor
 
-    from experiments.gym.env import GlassNavEnv
 
     return Monitor(GlassNavEnv(**env_cfg), info_keywords=("is_success", "outcome"))
 
@@ -63,17 +67,13 @@ def _outcome_counter(max_minutes: float):
 
 def train(cfg: PPOConfig, out: str | Path, progress_bar: bool = True) -> TrainResult:
     """Train PPO on `cfg` into `out` (created; an existing model.zip is an error)."""
-    import functools
 
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from experiments.io import atomic_write_json, ensure_writable_dir
-    from experiments.study.runner import _git_commit
 
-    from planners.depth_sources import make_depth_source
 
     make_depth_source(cfg.source)  # a bad source fails here, before anything is created or spawned
     out = Path(out)
@@ -104,7 +104,7 @@ def train(cfg: PPOConfig, out: str | Path, progress_bar: bool = True) -> TrainRe
     successes = list(model.ep_success_buffer)
     result = TrainResult(out / "model.zip", int(model.num_timesteps), round(wall, 1), dict(counter.counts),
                          counter.hit_time_cap, sum(successes) / len(successes) if successes else None)
-    atomic_write_json(out / "train_config.json", {"config": asdict(cfg), "git": _git_commit(),
+    atomic_write_json(out / "train_config.json", {"config": asdict(cfg), "git": git_commit(),
                                                   "timesteps": result.timesteps, "wall_s": result.wall_s,
                                                   "outcomes": result.outcomes, "hit_time_cap": result.hit_time_cap,
                                                   "success_rate_last": result.success_rate_last})

@@ -42,7 +42,7 @@ class Episode:
         self.source = make_depth_source(source_spec)
         self.sim = Simulator(self.world, cfg.sensor_config(), CameraSpec(cfg.width, cfg.height, cfg.fovy_deg),
                              seed=seed)
-        self.nav = Navigator(cfg.nav, self.world.static_map, self.world.goal)
+        self.nav = Navigator(cfg.nav, self.world.static_map, self.world.goal, seed=seed)
         self.dt = 1.0 / cfg.control_rate
         self.frame_every = max(1, round(cfg.control_rate / cfg.perception_rate))
         self.steps = 0
@@ -85,8 +85,7 @@ class Episode:
 
     def update_costmap(self, depth, K, T) -> None:
         """Mark and clear the navigator's costmap with a frame without asking it for a command."""
-        pose = self.sim.pose
-        self.nav.costmap.update((pose[0], pose[1]), depth, K, T)
+        self.nav.costmap.update(self.sim.pose, depth, K, T, t=self.sim.time)
 
     def advance(self, cmd):
         """Hold `cmd` (vx m/s, wz rad/s) for one control period; the first collision or None.

@@ -152,7 +152,7 @@ def run_study(cfg: StudyConfig, out: str | Path, resume: bool = False, progress:
         video_dir.mkdir(exist_ok=True)
     todo = [(s, i, src, cfg, video_dir, loader) for (s, i, src) in cfg.jobs() if (s, i, src) not in done]
     _run_jobs(todo, cfg, log_path, done, progress, total=len(cfg.jobs()), ray_address=ray_address,
-              commit=_git_commit())
+              commit=git_commit())
     rows = [done[k] for k in cfg.jobs()]
     results = _results(cfg, rows)
     atomic_write_json(out / "results.json", results)
@@ -230,7 +230,7 @@ def _run_jobs(todo, cfg: StudyConfig, log_path, done, progress, total, ray_addre
         bar.close()
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     """HEAD's commit, with "+dirty" when tracked files differ from it (the trials ran uncommitted code)."""
     here = Path(__file__).parent
     try:
@@ -251,7 +251,7 @@ def _results(cfg: StudyConfig, rows: list[dict]) -> dict:
     for how in ("workers", "trial_timeout"):  # how the work was run does not change the results
         config.pop(how)
     warning = training_seed_overlap(cfg)
-    return {"format": RESULTS_FORMAT, "config": config, "git": _git_commit(),
+    return {"format": RESULTS_FORMAT, "config": config, "git": git_commit(),
             "trial_git": sorted({r.get("git", "unknown") for r in rows}),
             "errors": sum(r["outcome"] == "error" for r in rows),
             "warnings": [warning] if warning else [],
