@@ -1,0 +1,1 @@
+"""The closed-loop regression gate (`optigeo regress`): seeded suites, baselines, JUnit reports."""
