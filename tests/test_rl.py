@@ -113,6 +113,6 @@ def test_bad_input_exits_2_and_creates_nothing(policy, tmp_path, capsys):
     assert main(["rl", "train", "--source", "lidar", "--out", str(tmp_path / "t")]) == 2
     assert not (tmp_path / "t").exists()
     assert main(["rl", "train", "--out", str(out)]) == 2  # a model.zip is there already
-    assert "model.zip exists" in capsys.readouterr().err
+    assert "nothing was changed" in capsys.readouterr().err  # never trained over
     with pytest.raises(ValueError, match="batch_size"):
         PPOConfig(n_steps=100, n_envs=1, batch_size=64)

@@ -51,9 +51,9 @@ OUTPUTS = {
 }
 # Another helper's command that does not claim its output yet (strict: once it does, the
 # xfail fails and the entry goes)
-PENDING = {"rl eval": "rl eval does not claim its --out yet (H3)"}
+PENDING: dict[str, str] = {}
 # Would run for minutes on a user's folder before failing; skipped until it claims its --out
-SKIPPED = {"rl train": "rl train does not claim its --out yet and trains into it (H3)"}
+SKIPPED: dict[str, str] = {}
 OUTPUT_FLAGS = ("--out", "--json", "--xml")
 
 

@@ -40,15 +40,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--time-limit", type=float, default=90.0, help="simulated seconds per episode (the study's)")
     ev.add_argument("--nav-profile", default="", help="navigation stack (default: the study's default profile)")
     ev.add_argument("--out", default=None, help="write the result with every episode to this JSON file")
+    ev.add_argument("--force", action="store_true", help="overwrite an --out file an earlier `rl eval` wrote")
 
 
 def _train(args) -> int:
     from experiments.rl.config import PPOConfig
     from experiments.rl.train import train
 
+    from experiments.io import claim_output_dir, create_output_dir
+    from planners.depth_sources import make_depth_source
+
     cfg = PPOConfig(scene=args.scene, source=args.source, timesteps=args.timesteps, max_minutes=args.max_minutes,
                     seed=args.seed, n_envs=args.envs, nav_profile=args.nav_profile)
-    res = train(cfg, args.out, progress_bar=not args.no_progress)
+    make_depth_source(cfg.source)  # a bad source fails before anything is created
+    out = claim_output_dir(args.out, "rl train")  # a trained folder is never trained over
+    res = train(cfg, create_output_dir(out, "rl train"), progress_bar=not args.no_progress)
     rate = "n/a" if res.success_rate_last is None else f"{100 * res.success_rate_last:.1f}%"
     cap = " (stopped at --max-minutes)" if res.hit_time_cap else ""
     print(f"trained PPO on {cfg.scene} ({cfg.source}): {res.timesteps} steps in {res.wall_s:.0f} s{cap}; "
@@ -60,15 +66,18 @@ def _eval(args) -> int:
     from experiments.gym.config import ENV_SCENES
     from experiments.rl.evaluate import evaluate, write_result
 
+    from experiments.io import claim_output_file
+
     if args.scene not in ENV_SCENES:
         raise ValueError(f"--scene {args.scene!r}: expected one of {list(ENV_SCENES)}")
+    out = claim_output_file(args.out, "rl eval", flag="--out", force=args.force) if args.out else None
     result = evaluate(args.policy, args.scene, args.trials, args.seed, args.source, args.time_limit,
                       nav_profile=args.nav_profile)
     print(f"{args.scene} ({args.source}, nav profile {result.nav_profile}), world seeds of trials "
           f"0..{args.trials - 1} (base seed {args.seed})")
     print(result.line())
-    if args.out:
-        write_result(result, args.out)
+    if out is not None:
+        write_result(result, out)
     return 0
 
 

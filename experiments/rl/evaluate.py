@@ -17,7 +17,7 @@ from tqdm import tqdm
 from experiments.gym.config import GlassNavConfig
 from experiments.gym.env import GlassNavEnv
 from experiments.gym.observation import action_space
-from experiments.io import atomic_write_json
+from experiments.io import write_output_json
 from experiments.rl.config import PPOConfig
 from experiments.rl.train import load_env_config
 from experiments.study.stats import wilson_interval
@@ -125,4 +125,4 @@ def _progress(total: int, what: str):
 def write_result(result: EvalResult, path: str | Path) -> None:
     """eval.json: the result with every episode."""
 
-    atomic_write_json(path, json.loads(json.dumps(asdict(result))))
+    write_output_json(Path(path), "rl eval", json.loads(json.dumps(asdict(result))))

@@ -73,8 +73,6 @@ def train(cfg: PPOConfig, out: str | Path, progress_bar: bool = True) -> TrainRe
     from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-
-
     make_depth_source(cfg.source)  # a bad source fails here, before anything is created or spawned
     out = Path(out)
     if (out / "model.zip").exists():
