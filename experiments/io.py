@@ -243,3 +243,17 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise PermissionError(f"output directory {str(path)!r} is not writable")
     return path
+
+
+def check_same_config(config_path: Path, config: dict, what: str) -> None:
+    """A resumable output must be resumed with the config that began it: ValueError when
+    `config_path` exists and holds another (or unreadable) config. `what` names the output."""
+    if not config_path.exists():
+        return
+    try:
+        same = json.loads(config_path.read_text()) == config
+    except ValueError:
+        same = False
+    if not same:
+        raise ValueError(f"{config_path.parent} holds {what} made with another config ({config_path}); "
+                         "use another --out or the same options")

@@ -20,7 +20,6 @@ seed, so no study or test world is ever trained on.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -28,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
+from experiments.io import MARKER, check_same_config, claim_output_dir, clean_partial, create_output_dir
 from optigeo.atomic import atomic_write_json
 from optigeo.frames import write_index
 
@@ -182,14 +181,7 @@ def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
     sensor = DepthSensor(scfg)
     out = claim_output_dir(out, COMMAND, resume=True, adopt=_is_old_set)
     config_path = out / "gen_config.json"
-    if config_path.exists():
-        try:
-            same = json.loads(config_path.read_text()) == _jsonable(cfg)
-        except ValueError:
-            same = False
-        if not same:
-            raise ValueError(f"{out} holds a dataset made with another config ({config_path}); "
-                             "use another --out or the same options")
+    check_same_config(config_path, _jsonable(cfg), "a dataset")
     create_output_dir(out, COMMAND)
     clean_partial(out, ROOT_FILES + (MARKER,))
     clean_partial(out / "frames")  # frame folders' temporaries: .<frame>.tmp-* / .old-*

@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 
 from experiments.datagen.render_frame import RENDERERS, check_renderer
-from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
+from experiments.io import MARKER, check_same_config, claim_output_dir, clean_partial, create_output_dir
 from optigeo.atomic import atomic_write_json
 from optigeo.frames import write_index
 
@@ -234,14 +234,7 @@ def generate_targeted(cfg: TargetedConfig, out: str | Path, progress: bool = Tru
     out = claim_output_dir(out, COMMAND, resume=True, adopt=_is_old_set)
     check_renderer(cfg.renderer, _spp(cfg))
     config_path = out / "gen_config.json"
-    if config_path.exists():
-        try:
-            same = json.loads(config_path.read_text()) == asdict(cfg)
-        except ValueError:
-            same = False
-        if not same:
-            raise ValueError(f"{out} holds a targeted set made with another config ({config_path}); "
-                             "use another --out or the same options")
+    check_same_config(config_path, asdict(cfg), "a targeted set")
     create_output_dir(out, COMMAND)
     clean_partial(out, ROOT_FILES + (MARKER,))
     atomic_write_json(config_path, asdict(cfg))
