@@ -1,4 +1,5 @@
-"""Atomic file writes: a file appears whole, with ordinary permissions, or not at all.
+"""Atomic file writes (a file appears whole, with ordinary permissions, or not at all)
+and the file hash that identifies models and modules.
 
 The one atomic writer of the project (optigeo may not import experiments; the
 commands use this too). A failed write (disk full, read-only folder) removes its
@@ -8,6 +9,7 @@ temporary file and raises OSError naming the target path.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
@@ -65,3 +67,12 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_json(path: str | os.PathLike, obj) -> None:
     """`obj` as indented, key-sorted JSON plus a newline, atomically."""
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -19,7 +19,6 @@ surface, 0.0 where the aligned depth is not positive (unknown); in memory
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -31,7 +30,7 @@ from typing import Protocol
 import numpy as np
 
 from optigeo.alignment import TrimmedFit, trimmed_scale_shift_stats
-from optigeo.atomic import atomic_write_json, current_umask
+from optigeo.atomic import atomic_write_json, current_umask, file_sha256
 from optigeo.frames import LABEL_TYPES, FrameRecord, read_frame, read_index, write_frame, write_index
 from optigeo.metrics import depth_metrics
 from optigeo.runtime import OnnxDepthModel
@@ -93,14 +92,6 @@ def _onnx_teacher(path: Path, tokens: int | None, threads: int) -> tuple[Teacher
 
 # model file suffix -> loader(path, tokens, threads) -> (teacher, model name)
 TEACHER_LOADERS = {".onnx": _onnx_teacher, ".pt": _torch_teacher, ".pth": _torch_teacher}
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def teacher_identity(path: str | os.PathLike) -> dict:

@@ -26,7 +26,6 @@ study files the trial as an error of the source, never as a robot collision.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import importlib.util
 import os
@@ -36,6 +35,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from optigeo.atomic import file_sha256
 from planners.types import Obs
 
 OUTPUT_KINDS = ("metric", "affine", "disparity")
@@ -122,15 +122,6 @@ def _parse(text: str) -> ModelSpec:
     if text.endswith((".onnx", ".pt", ".pth")):
         return _model_file(text, "custom", text)
     raise ValueError(f"depth source {name!r} is unknown; valid: {', '.join(SPEC_FORMS)}")
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _module_file(module: str, target: str) -> str:

@@ -38,7 +38,7 @@ PACKAGES = ("worlds", "sim", "planners", "optigeo", "experiments")
 ALLOWED = {"worlds": set(), "sim": {"worlds"}, "planners": {"optigeo"}, "optigeo": set(),
            "experiments": {"worlds", "sim", "planners", "optigeo"}}
 # What planners may use of optigeo: the torch-free inference modules (runtime imports geometry).
-INFERENCE_MODULES = {"optigeo.runtime", "optigeo.alignment", "optigeo.geometry"}
+INFERENCE_MODULES = {"optigeo.runtime", "optigeo.alignment", "optigeo.geometry", "optigeo.atomic"}
 FORBIDDEN = {"planners": {"mujoco", "torch"}, "sim": {"torch"}}
 TORCH = {"torch", "torchvision", "timm"}
 # Runtime dependencies that one feature alone needs and whose import costs (`python -X

@@ -16,7 +16,8 @@ from experiments.datagen.gen_data import TRAINING_SEEDS
 from experiments.datagen.gen_targeted import TargetedConfig
 from experiments.study.formats import upgrade_setup
 from experiments.study.trial import policy_loader_for, trial_seed
-from planners.depth_sources import file_sha256, make_depth_source, parse_model_spec, source_identity
+from optigeo.atomic import file_sha256
+from planners.depth_sources import make_depth_source, parse_model_spec, source_identity
 from worlds.registry import WORLDS
 
 if TYPE_CHECKING:
