@@ -1,5 +1,5 @@
-"""Atomic file writes (a file appears whole, with ordinary permissions, or not at all)
-and the file hash that identifies models and modules.
+"""Atomic file writes (a file appears whole, with ordinary permissions, or not at all),
+the file hash that identifies models and modules, and the reader of a JSON object file.
 
 The one atomic writer of the project (optigeo may not import experiments; the
 commands use this too). A failed write (disk full, read-only folder) removes its
@@ -67,6 +67,25 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_json(path: str | os.PathLike, obj) -> None:
     """`obj` as indented, key-sorted JSON plus a newline, atomically."""
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_json_object(path: str | os.PathLike, what: str) -> dict:
+    """The JSON object in the file `path`; `what` says what it is in errors ("baseline").
+
+    Raises:
+        FileNotFoundError: `path` is not a file.
+        ValueError: it is not valid JSON, or holds something other than an object.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{what} {path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{what} {path}: expected a JSON object, got {type(data).__name__}")
+    return data
 
 
 def file_sha256(path: str | os.PathLike) -> str:

@@ -23,7 +23,8 @@ from optigeo.readers import Sample
 def size_for_tokens(tokens: int, aspect: float, patch: int = 16) -> tuple[int, int]:
     """(H, W) in pixels, multiples of `patch`, with about `tokens` patches and W/H ~ aspect.
 
-    The paper's token control; `optigeo.models.tokens_to_size` calls this.
+    The paper's token control, the one rule for the training resize, the model's input
+    size (`PointMapModel.infer`) and the export size.
     """
     if tokens < 1 or aspect <= 0 or patch < 1:
         raise ValueError(f"size_for_tokens: need tokens >= 1, aspect > 0, patch >= 1; got {tokens}, {aspect}, {patch}")

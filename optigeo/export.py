@@ -6,7 +6,11 @@ The exported graph (contract read by `optigeo.runtime.OnnxDepthModel`):
             depth  float32 [1, H, W]     points z
             mask   float32 [1, H, W]     sigmoid probability of a valid surface
     metadata_props: optigeo_format, model_name, output_type (affine|metric),
-            input_height, input_width, patch_size
+            input_height, input_width, patch_size, weights (fp32|fp16)
+
+With `weights="fp16"` the weights are stored as float16 and cast to float32 in the
+graph (onnxruntime folds the casts when it loads the model): half the file, the same
+fp32 arithmetic, and the verification against torch still decides whether it is written.
 """
 
 from __future__ import annotations
@@ -19,10 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from optigeo.atomic import atomic_path
+from optigeo.augment import size_for_tokens
 
 FORMAT_VERSION = "1"
 INPUT_NAME = "image"
 OUTPUT_NAMES = ("points", "depth", "mask")
+WEIGHT_TYPES = ("fp32", "fp16")
 
 
 class ExportVerificationError(ValueError):
@@ -31,25 +37,49 @@ class ExportVerificationError(ValueError):
 
 @dataclass(frozen=True)
 class ExportConfig:
-    """tokens: patch budget of the fixed input size, in [16, 20000].
+    """tokens: patch budget of the fixed input size, in [4, 20000].
     aspect: input W/H, in [0.2, 5] (1.767 = D435 848x480).
-    opset: ONNX opset, in [14, 23]. rtol: allowed max |depth diff| / depth range, in (0, 0.1].
+    opset: ONNX opset, in [14, 23]. rtol: allowed max |depth diff| / depth range, in (0, 0.1];
+    None = 1e-3 for fp32 weights, 5e-3 for fp16 ones (their rounding alone moves depth ~1e-3).
+    weights: storage type of the weights, one of WEIGHT_TYPES.
     """
 
     tokens: int = 1000
     aspect: float = 1.767
     opset: int = 17
-    rtol: float = 1e-3
+    rtol: float | None = None
+    weights: str = "fp32"
 
     def __post_init__(self):
-        if not 16 <= self.tokens <= 20000:
-            raise ValueError(f"ExportConfig.tokens={self.tokens} outside [16, 20000]")
+        if self.weights not in WEIGHT_TYPES:
+            raise ValueError(f"ExportConfig.weights={self.weights!r}: expected one of {WEIGHT_TYPES}")
+        if not 4 <= self.tokens <= 20000:
+            raise ValueError(f"ExportConfig.tokens={self.tokens} outside [4, 20000]")
         if not 0.2 <= self.aspect <= 5.0:
             raise ValueError(f"ExportConfig.aspect={self.aspect} outside [0.2, 5]")
         if not 14 <= self.opset <= 23:
             raise ValueError(f"ExportConfig.opset={self.opset} outside [14, 23]")
+        if self.rtol is None:
+            object.__setattr__(self, "rtol", 5e-3 if self.weights == "fp16" else 1e-3)
         if not 0.0 < self.rtol <= 0.1:
             raise ValueError(f"ExportConfig.rtol={self.rtol} outside (0, 0.1]")
+
+
+def fp16_weights(proto) -> None:
+    """Store every float32 initializer of `proto` as float16 behind a Cast back to float32."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph, casts = proto.graph, []
+    for i, init in enumerate(graph.initializer):
+        if init.data_type != onnx.TensorProto.FLOAT:
+            continue
+        half = numpy_helper.from_array(numpy_helper.to_array(init).astype(np.float16), f"{init.name}__fp16")
+        casts.append(onnx.helper.make_node("Cast", [half.name], [init.name], to=onnx.TensorProto.FLOAT,
+                                           name=f"{init.name}__to_fp32"))
+        graph.initializer[i].CopyFrom(half)
+    for node in reversed(casts):
+        graph.node.insert(0, node)
 
 
 def _wrapper(model):
@@ -104,8 +134,6 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
     import onnx
     import torch
 
-    from optigeo.augment import size_for_tokens
-
     config = model.config
     height, width = size_for_tokens(cfg.tokens, cfg.aspect, config.patch_size)
     out = Path(out)
@@ -113,7 +141,8 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
     model = model.float().eval()
     image = np.random.default_rng(seed).random((1, 3, height, width), dtype=np.float32)
     meta = {"optigeo_format": FORMAT_VERSION, "model_name": config.name, "output_type": config.output,
-            "input_height": str(height), "input_width": str(width), "patch_size": str(config.patch_size)}
+            "input_height": str(height), "input_width": str(width), "patch_size": str(config.patch_size),
+            "weights": cfg.weights}
     with atomic_path(out, suffix=".onnx") as tmp_path:
         tmp = str(tmp_path)
         with torch.inference_mode(), warnings.catch_warnings():
@@ -122,6 +151,8 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
                               input_names=[INPUT_NAME], output_names=list(OUTPUT_NAMES),
                               opset_version=cfg.opset, do_constant_folding=True)
         proto = onnx.load(tmp)
+        if cfg.weights == "fp16":
+            fp16_weights(proto)
         del proto.metadata_props[:]
         for k, v in meta.items():
             proto.metadata_props.add(key=k, value=v)

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from optigeo.atomic import current_umask
+from optigeo.intrinsics import check_intrinsics
 
 LABEL_TYPES = ("synthetic", "sfm", "lidar", "sensor", "rehabilitated")
 MASK_NAMES = ("transparent", "mirror", "specular")
@@ -44,17 +45,6 @@ class FrameRecord:
     @property
     def K(self) -> np.ndarray:
         return np.asarray(self.meta["K"], dtype=np.float64)
-
-
-def _check_K(K, where: str) -> np.ndarray:
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"{where}: K must be 3x3, got shape {K.shape}")
-    if not np.all(np.isfinite(K)):
-        raise ValueError(f"{where}: K has non-finite values {K.tolist()}")
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"{where}: K focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
-    return K
 
 
 def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray,
@@ -96,7 +86,7 @@ def write_frame(out_dir: str | os.PathLike, rgb: np.ndarray, depth: np.ndarray, 
     label_type = meta.get("label_type", "synthetic")
     if label_type not in LABEL_TYPES:
         raise ValueError(f"label_type {label_type!r} not one of {LABEL_TYPES}")
-    full_meta = dict(meta, K=_check_K(K, "write_frame").tolist(), width=w, height=h, label_type=label_type)
+    full_meta = dict(meta, K=check_intrinsics(K, "write_frame").tolist(), width=w, height=h, label_type=label_type)
     full_meta["T_world_cam"] = None if T_world_cam is None else np.asarray(T_world_cam, float).tolist()
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -162,7 +152,7 @@ def read_frame(frame_dir: str | os.PathLike) -> FrameRecord:
         raise ValueError(f"{meta_path}: invalid JSON ({exc})") from None
     if "K" not in meta:
         raise ValueError(f"{meta_path}: no 'K' intrinsics")
-    meta["K"] = _check_K(meta["K"], str(meta_path)).tolist()
+    meta["K"] = check_intrinsics(meta["K"], str(meta_path)).tolist()
     bgr = cv2.imread(str(_require(d / "rgb.png")), cv2.IMREAD_COLOR)
     if bgr is None:
         raise ValueError(f"{d / 'rgb.png'}: not a readable image")

@@ -19,6 +19,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import least_squares
 
+from optigeo.intrinsics import check_intrinsics
+
 
 class FocalShift(NamedTuple):
     """Result of :func:`recover_focal_shift`.
@@ -29,15 +31,6 @@ class FocalShift(NamedTuple):
 
     focal: float
     shift: float
-
-
-def _check_K(K: np.ndarray) -> np.ndarray:
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"K: expected a 3x3 intrinsics matrix, got shape {K.shape}")
-    if not (K[0, 0] > 0 and K[1, 1] > 0):
-        raise ValueError(f"K: focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
-    return K
 
 
 def intrinsics_from_fov(width: int, height: int, fov_x_deg: float | None = None,
@@ -61,7 +54,7 @@ def intrinsics_from_fov(width: int, height: int, fov_x_deg: float | None = None,
 
 def fov_from_intrinsics(K: np.ndarray, width: int, height: int) -> tuple[float, float]:
     """(fov_x, fov_y) in degrees of a centred pinhole camera."""
-    K = _check_K(K)
+    K = check_intrinsics(K, "fov_from_intrinsics")
     return (math.degrees(2 * math.atan(0.5 * width / K[0, 0])),
             math.degrees(2 * math.atan(0.5 * height / K[1, 1])))
 
@@ -83,7 +76,7 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise ValueError(f"depth: expected an HxW array, got shape {depth.shape}")
-    K = _check_K(K)
+    K = check_intrinsics(K, "depth_to_points")
     uu, vv = pixel_grid(*depth.shape)
     valid = np.isfinite(depth) & (depth > 0)
     z = np.where(valid, depth, 1.0).astype(np.float64)
@@ -106,7 +99,7 @@ def points_to_depth(points: np.ndarray) -> np.ndarray:
 
 def project_points(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Project (..., 3) camera-frame points to (..., 2) image coordinates (u, v) in pixels."""
-    K = _check_K(K)
+    K = check_intrinsics(K, "project_points")
     p = np.asarray(points, dtype=np.float64)
     uvw = p @ K.T
     return uvw[..., :2] / uvw[..., 2:3]

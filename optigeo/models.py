@@ -103,6 +103,10 @@ MODEL_CONFIGS: dict[str, ModelConfig] = {
     # are fused at the base grid, finer levels enter the upsampling stages as skips
     "optigeo-r18": ModelConfig("optigeo-r18", "resnet18", **_CNN),
     "optigeo-r34": ModelConfig("optigeo-r34", "resnet34", **_CNN),
+    # the fast student (docs/benchmarks.md, `optigeo bench model`): MobileNetV3 pyramid, a
+    # narrow head whose last stage is at stride 2 (bilinear to full size)
+    "optigeo-m3": ModelConfig("optigeo-m3", "mobilenetv3_large_100", kind="cnn", patch_size=32, head_stride=16,
+                              dim_proj=128, head_widths=(64, 32, 16)),
     "optigeo-ti8": ModelConfig("optigeo-ti8", "vit_small_patch16_dinov3", kind="vit", patch_size=8,
                                head_stride=8, encoder_kwargs=dict(patch_size=8, embed_dim=192, depth=6,
                                                                   num_heads=3),
@@ -219,7 +223,7 @@ class PointMapModel(nn.Module):
         H, W = img.shape[:2]
         p = self.config.patch_size
         if size is None:
-            size = (tokens_to_size(num_tokens, W / H, p) if num_tokens
+            size = (size_for_tokens(num_tokens, W / H, p) if num_tokens
                     else (max(p, round(H / p) * p), max(p, round(W / p) * p)))
         dev = self.mean.device
         x = F.interpolate(img.permute(2, 0, 1)[None].to(dev), size=size, mode="bilinear",
@@ -252,15 +256,6 @@ def build_from_config(config: ModelConfig | dict) -> PointMapModel:
     if isinstance(config, dict):
         config = ModelConfig.from_dict(config)
     return PointMapModel(config)
-
-
-def tokens_to_size(num_tokens: int, aspect: float, patch: int = 16) -> tuple[int, int]:
-    """(H, W) multiples of `patch` with (H/patch)*(W/patch) ~= num_tokens and W/H ~= aspect.
-
-    The rule lives in the numpy-only `optigeo.augment.size_for_tokens` (the runtime and
-    readers use it without torch); this is its name on the model side.
-    """
-    return size_for_tokens(num_tokens, aspect, patch)
 
 
 def count_parameters(model: nn.Module) -> dict[str, int]:

@@ -30,8 +30,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image, PngImagePlugin
 
 from optigeo import frames
+from optigeo.intrinsics import check_intrinsics
 
 
 @dataclass
@@ -50,14 +52,6 @@ class Sample:
     def valid(self) -> np.ndarray:
         """(H, W) bool: pixels with a known finite ground-truth depth > 0."""
         return np.isfinite(self.depth) & (self.depth > 0)
-
-
-def check_K(K, where: str) -> np.ndarray:
-    """Return K as a (3, 3) float64 array or raise ValueError naming `where`."""
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"{where}: intrinsics must be a finite 3x3 with positive focals, got {K.tolist()}")
-    return K
 
 
 def _need(path: Path) -> Path:
@@ -125,7 +119,7 @@ def _read_cleargrasp_K(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: missing intrinsic {exc.args[0]!r} (need fx, fy, cx, cy)") from None
     except ValueError as exc:
         raise ValueError(f"{path}: bad intrinsic value ({exc})") from None
-    return check_K([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], str(path))
+    return check_intrinsics([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], str(path))
 
 
 def _load_cleargrasp(root: Path, stem: str, K: np.ndarray) -> Sample:
@@ -169,8 +163,8 @@ def _load_transcg(view: Path, cam: int, K: np.ndarray) -> Sample:
 
 
 def _index_transcg(root: Path) -> list[tuple[str, Callable[[], Sample]]]:
-    Ks = {cam: check_K(np.load(_need(root / "camera_intrinsics" / f"camIntrinsics-{name}.npy")),
-                       str(root / "camera_intrinsics" / f"camIntrinsics-{name}.npy"))
+    Ks = {cam: check_intrinsics(np.load(_need(root / "camera_intrinsics" / f"camIntrinsics-{name}.npy")),
+                                str(root / "camera_intrinsics" / f"camIntrinsics-{name}.npy"))
           for cam, (name, _) in TRANSCG_CAMERAS.items()}
     items = []
     scenes = sorted(root.glob("scene*/metadata.json"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
@@ -190,8 +184,6 @@ def write_moge(out_dir: str | os.PathLike, sample: Sample) -> Path:
     depth.png: 1 + round(log(d/near)/log(far/near) * 65533), 0 = unknown (NaN),
     65535 = +inf; `near`/`far` stored as PNG text chunks.
     """
-    from PIL import Image, PngImagePlugin
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = sample.depth.astype(np.float32)
@@ -224,8 +216,6 @@ def write_moge(out_dir: str | os.PathLike, sample: Sample) -> Path:
 
 def read_moge(folder: str | os.PathLike) -> Sample:
     """Read one MoGe folder; K de-normalised to pixels (fx*W, fy*H, cx*W, cy*H)."""
-    from PIL import Image
-
     d = Path(folder)
     rgb = read_rgb(d / "image.jpg")
     with Image.open(_need(d / "depth.png")) as im:
@@ -244,7 +234,7 @@ def read_moge(folder: str | os.PathLike) -> Sample:
         raise ValueError(f"{meta_path}: no 'intrinsics'")
     h, w = depth.shape
     K = np.asarray(meta["intrinsics"], dtype=np.float64) * np.array([[w], [h], [1.0]])
-    K = check_K(K, str(meta_path))
+    K = check_intrinsics(K, str(meta_path))
     masks = {}
     if (d / "mask.png").is_file():
         masks["valid"] = cv2.imread(str(d / "mask.png"), cv2.IMREAD_GRAYSCALE) > 0

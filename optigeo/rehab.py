@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from tqdm import tqdm
 
 from optigeo.alignment import TrimmedFit, trimmed_scale_shift_stats
 from optigeo.atomic import atomic_write_json, current_umask, file_sha256
@@ -313,8 +314,6 @@ def run_rehab(plan: RehabPlan, teacher: Teacher, teacher_name: str, progress: bo
     Also writes index.txt (every frame but the failed ones), rehab_config.json and
     label_quality.json (see `label_quality`).
     """
-    from tqdm import tqdm
-
     atomic_write_json(plan.out / CONFIG_FILE, plan.config())
     failed: dict[str, str] = {}
     for name in tqdm(plan.names, desc="rehab", unit="frame", disable=not progress):

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from optigeo.geometry import depth_to_points, pixel_grid, recover_focal_shift
+from optigeo.intrinsics import check_intrinsics
 
 INPUT_NAME = "image"
 OUTPUTS = {"points": "[1, H, W, 3]", "depth": "[1, H, W]", "mask": "[1, H, W]"}
@@ -147,9 +148,7 @@ class OnnxDepthModel:
             f, shift = recover_focal_shift(pts, valid)
             K = np.array([[f, 0.0, w / 2.0], [0.0, f, h / 2.0], [0.0, 0.0, 1.0]])
         else:
-            K = np.asarray(K, dtype=np.float64)
-            if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-                raise ValueError(f"infer: K must be a finite 3x3 with positive focals, got {K.tolist()}")
+            K = check_intrinsics(K, "infer")
             shift = solve_shift(pts, K, valid)
         depth = (pts[..., 2] + shift).astype(np.float32)
         depth = np.where(depth > 0, depth, np.inf).astype(np.float32)

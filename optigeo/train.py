@@ -28,8 +28,12 @@ from typing import Literal
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from optigeo import checkpoint
+from optigeo.atomic import read_json_object
+from optigeo.augment import AugmentConfig
+from optigeo.data import MixtureDataset, TorchDepthDataset
 from optigeo.models import MODEL_CONFIGS, build_model
 
 AMP_MODES = ("bf16", "none")
@@ -118,14 +122,7 @@ class TrainConfig:
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> "TrainConfig":
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"train config not found: {path}")
-        try:
-            d = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: invalid JSON ({exc})") from None
-        if not isinstance(d, dict):
-            raise ValueError(f"{path}: expected a JSON object of TrainConfig fields")
+        d = read_json_object(path, "train config")
         # relative data/out paths are relative to the working directory (as on the CLI)
         return cls.from_dict(d, where=str(path))
 
@@ -239,8 +236,6 @@ class _ScaleTap:
 
 
 def _data(cfg: TrainConfig, patch: int):
-    from optigeo.augment import AugmentConfig
-    from optigeo.data import MixtureDataset, TorchDepthDataset
     aug = None if cfg.augment is None else AugmentConfig(**{"patch": patch, **cfg.augment})
     sets = [TorchDepthDataset(d, aug, train=True, seed=cfg.seed) for d in cfg.data]
     return MixtureDataset(sets, cfg.data_weights or [1.0] * len(sets))
@@ -303,7 +298,6 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
         writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
-    from tqdm import tqdm
     bar = tqdm(total=cfg.steps, initial=start, disable=rank != 0 or not cfg.progress, desc=f"train {cfg.model}")
     steps_run, losses, term_log = [], [], []
     t0 = time.perf_counter()

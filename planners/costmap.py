@@ -99,17 +99,37 @@ def check_map(static_map: OccupancyMap, resolution: float) -> np.ndarray:
     return occ
 
 
-class LayeredCostmap:
+class CostmapBase:
+    """What both costmaps (this legacy one, `Nav2Costmaps`) share: the stack's config, the
+    static layer (the checked map, on whose lattice every grid lies), the inflation law and
+    the bounds of a rolling window."""
+
+    def __init__(self, cfg: NavConfig, static_map: OccupancyMap) -> None:
+        self.cfg = cfg
+        self.static = check_map(static_map, cfg.costmap.resolution).copy()
+        self.origin = (float(static_map.origin[0]), float(static_map.origin[1]))
+        self.resolution = cfg.costmap.resolution
+
+    def _inflate(self, dist: np.ndarray) -> np.ndarray:
+        """uint8 costs of cell distances to the nearest lethal cell, with this stack's radii."""
+        c = self.cfg.costmap
+        return inflation_cost(dist, c.resolution, self.cfg.robot.inscribed_radius, c.inflation_radius,
+                              c.cost_scaling_factor)
+
+    def _window_bounds(self, layer) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) metres of a square rolling layer (its `origin`, `n` cells a side)."""
+        x0, y0 = layer.origin
+        side = layer.n * self.resolution
+        return (x0, y0, x0 + side, y0 + side)
+
+
+class LayeredCostmap(CostmapBase):
     """Static + obstacle + inflation layers on the static map's extent."""
 
     def __init__(self, cfg: NavConfig, static_map: OccupancyMap) -> None:
-        c = cfg.costmap
-        self.cfg = cfg
-        self.static = check_map(static_map, c.resolution).copy()
-        self.origin = (float(static_map.origin[0]), float(static_map.origin[1]))
-        self.resolution = c.resolution
+        super().__init__(cfg, static_map)
         self._static_dist = distance_to_lethal(self.static)
-        self.obstacles = ObstacleLayer(c, self.origin)
+        self.obstacles = ObstacleLayer(cfg.costmap, self.origin)
         self._grid: CostGrid | None = None
 
     def update(self, robot_pose: tuple[float, ...], depth: np.ndarray | None = None,
@@ -143,9 +163,7 @@ class LayeredCostmap:
 
     def window_bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the obstacle window, metres."""
-        x0, y0 = self.obstacles.origin
-        side = self.obstacles.n * self.resolution
-        return (x0, y0, x0 + side, y0 + side)
+        return self._window_bounds(self.obstacles)
 
     @property
     def grid(self) -> CostGrid:
@@ -178,6 +196,4 @@ class LayeredCostmap:
             if rs < re and cs < ce:
                 sub = wdist[rs - r0:re - r0, cs - c0:ce - c0]
                 np.minimum(dist[rs:re, cs:ce], sub, out=dist[rs:re, cs:ce])
-        c = self.cfg.costmap
-        return inflation_cost(dist, c.resolution, self.cfg.robot.inscribed_radius, c.inflation_radius,
-                              c.cost_scaling_factor)
+        return self._inflate(dist)

@@ -7,6 +7,8 @@ uses it too):
   "oracle"                    ground truth (+inf / non-finite -> 0)
   "student"                   the shipped student, models/optigeo-student.onnx
   "student:<model.onnx>"      an OptiGeo ONNX model via optigeo.runtime.OnnxDepthModel
+  "student-aligned[:<model.onnx>]"  the same, its output aligned to the sensor even when
+                              metric (the affine students' way; a study row for metric ones)
   "custom:<model.onnx>"       any ONNX model via the same runtime (a bare "<model.onnx>" too)
   "custom:<module>:<callable>"  a Python callable, contract:
         fn(rgb: uint8 (H, W, 3), K: float (3, 3)) -> depth
@@ -71,8 +73,9 @@ class ModelSpec:
     text: str = ""  # the spec as given (errors name it)
 
 
-SPEC_FORMS = ("sensor", "oracle", "student[:MODEL.onnx]", "custom:MODEL.onnx", "custom:MODULE:CALLABLE",
-              "MODEL.onnx", "CHECKPOINT.pt")
+SPEC_FORMS = ("sensor", "oracle", "student[:MODEL.onnx]", "student-aligned[:MODEL.onnx]", "custom:MODEL.onnx",
+              "custom:MODULE:CALLABLE", "MODEL.onnx", "CHECKPOINT.pt")
+ALIGNED_STUDENT = "student-aligned"  # aligns even a metric output to the sensor
 
 
 def default_student() -> str:
@@ -103,8 +106,8 @@ def _parse(text: str) -> ModelSpec:
         if sep:
             raise ValueError(f"depth source {name!r} takes no argument, got {text!r}")
         return ModelSpec(name, name)
-    if name == "student":
-        m = _model_file(arg or default_student(), "student", text)
+    if name in ("student", ALIGNED_STUDENT):
+        m = _model_file(arg or default_student(), name, text)
         if m.kind != "onnx":
             raise ValueError(f"depth source {text!r}: the student runs as ONNX; export a checkpoint with "
                              "`optigeo export CKPT --out M.onnx`")
@@ -217,17 +220,19 @@ class OracleDepth:
 
 
 class AlignedDepth:
-    """Wraps a predictor fn(rgb, K) -> (depth, output kind); aligns non-metric output.
+    """Wraps a predictor fn(rgb, K) -> (depth, output kind); aligns non-metric output (and
+    metric output too with align_metric).
 
     tau: trimming fraction of the residual-trimmed fit; min_valid: fewest valid sensor
     pixels to fit a new scale/shift.
     """
 
     def __init__(self, name: str, predict: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]],
-                 tau: float = 0.1, min_valid: int = 200, spec: str = "") -> None:
+                 tau: float = 0.1, min_valid: int = 200, spec: str = "", align_metric: bool = False) -> None:
         if not 0.0 <= tau < 1.0:
             raise ValueError(f"tau: {tau} is outside the allowed range [0, 1)")
         self.name, self._predict, self.tau, self.min_valid = name, predict, tau, int(min_valid)
+        self.align_metric = align_metric  # fit metric output to the sensor too, as if affine
         self.spec = spec or name  # what errors call it
         self.output = "unknown"  # known after the first frame
         self.scale_shift: tuple[float, float] | None = None
@@ -239,7 +244,9 @@ class AlignedDepth:
         self.output = kind
         check_valid_fraction(pred, kind, self.spec)
         if kind == "metric":
-            return _unknown_to_zero(pred)
+            if not self.align_metric:
+                return _unknown_to_zero(pred)
+            kind = "affine"
         from optigeo.alignment import trimmed_scale_shift
 
         pred = np.asarray(pred, dtype=np.float64)
@@ -338,7 +345,7 @@ def _onnx_predictor(path: str, who: str) -> Callable[[np.ndarray, np.ndarray], t
 # ModelSpec.kind -> factory(spec, tau, min_valid) of the source
 def _aligned(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:
     predict = _onnx_predictor(m.target, m.name) if m.kind == "onnx" else callable_predictor(m.target)
-    return AlignedDepth(m.name, predict, tau, min_valid, spec=m.text)
+    return AlignedDepth(m.name, predict, tau, min_valid, spec=m.text, align_metric=m.name == ALIGNED_STUDENT)
 
 
 def _checkpoint(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from planners.config import NavConfig
-from planners.costmap import CostGrid, check_map, distance_to_lethal, inflation_cost
+from planners.costmap import CostGrid, CostmapBase, distance_to_lethal
 from planners.obstacle_layer import Nav2ObstacleLayer
 from planners.observation import Observation, make_observation
 from planners.pointcloud import RayCache
@@ -39,15 +39,12 @@ class _Cadence:
         return False
 
 
-class Nav2Costmaps:
+class Nav2Costmaps(CostmapBase):
     """The local and global costmaps of one navigation on `static_map` (its lattice)."""
 
     def __init__(self, cfg: NavConfig, static_map: OccupancyMap) -> None:
+        super().__init__(cfg, static_map)
         c = cfg.costmap
-        self.cfg = cfg
-        self.static = check_map(static_map, c.resolution).copy()
-        self.origin = (float(static_map.origin[0]), float(static_map.origin[1]))
-        self.resolution = c.resolution
         self.obstacles = Nav2ObstacleLayer(c, self.static.shape, self.origin)
         self.voxels = VoxelLayer(c, cfg.local_costmap, self.origin)
         self._local_cadence = _Cadence(cfg.local_costmap.update_frequency)
@@ -107,9 +104,7 @@ class Nav2Costmaps:
 
     def window_bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the local window, metres."""
-        x0, y0 = self.voxels.origin
-        side = self.voxels.n * self.resolution
-        return (x0, y0, x0 + side, y0 + side)
+        return self._window_bounds(self.voxels)
 
     @property
     def grid(self) -> CostGrid:
@@ -155,8 +150,3 @@ class Nav2Costmaps:
         if self.cfg.costmap.footprint_clearing_enabled:
             r = self.cfg.robot
             layer.clear_footprint(pose, r.footprint_length, r.footprint_width)
-
-    def _inflate(self, dist: np.ndarray) -> np.ndarray:
-        c = self.cfg.costmap
-        return inflation_cost(dist, c.resolution, self.cfg.robot.inscribed_radius, c.inflation_radius,
-                              c.cost_scaling_factor)

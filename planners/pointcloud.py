@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from optigeo.intrinsics import check_intrinsics
+
 
 def check_camera(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> None:
     """Raise ValueError when depth, K or T_world_cam do not have the documented form."""
@@ -17,8 +19,7 @@ def check_camera(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> N
         raise ValueError(f"depth: expected a 2D (H, W) float array, got {getattr(depth, 'shape', type(depth))}")
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth: expected float32 metres, got dtype {depth.dtype}")
-    if np.shape(K) != (3, 3):
-        raise ValueError(f"K: expected shape (3, 3), got {np.shape(K)}")
+    check_intrinsics(K, "camera frame")
     if np.shape(T_world_cam) != (4, 4):
         raise ValueError(f"T_world_cam: expected shape (4, 4), got {np.shape(T_world_cam)}")
 

@@ -6,6 +6,8 @@ from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 
+from worlds.pose import Pose2D  # noqa: F401  (the one pose type; planners' public name)
+
 # Nav2 cost values (nav2_costmap_2d/cost_values.hpp).
 FREE_SPACE = 0
 MAX_NON_OBSTACLE = 252
@@ -14,14 +16,6 @@ LETHAL_OBSTACLE = 254
 NO_INFORMATION = 255
 
 Status = Literal["running", "succeeded", "failed"]
-
-
-class Pose2D(NamedTuple):
-    """Planar robot pose: metres, radians (yaw about +z, counter-clockwise from +x)."""
-
-    x: float
-    y: float
-    yaw: float
 
 
 class Command(NamedTuple):

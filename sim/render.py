@@ -16,6 +16,7 @@ the depth sensor models nor the navigation study read shadows. Pass
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import mujoco
@@ -30,8 +31,6 @@ def _preload_triton() -> None:
     # triton (installed with torch) bundles its own LLVM. Loaded after Mesa's llvmpipe
     # has loaded the system LLVM it segfaults; loaded first, both coexist. So when
     # it is installed, load it before the first GL context.
-    import importlib.util
-
     if importlib.util.find_spec("triton") is not None:
         import triton  # noqa: F401
 

@@ -29,6 +29,10 @@ class Collision:
 
 @dataclass
 class Observation:
+    """What `Simulator.observe` returns: the rendered frame, the sensor model's depth, and
+    the robot pose (x, y, yaw) and sim time it was taken at. A depth source sees the camera
+    part of it as a `planners.Obs` (experiments.study.episode builds one)."""
+
     frame: Frame
     sensor_depth: np.ndarray  # float32, 0.0 = no return
     pose: tuple[float, float, float]

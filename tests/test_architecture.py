@@ -6,7 +6,7 @@ Every `import` statement counts, in-function ones included; only imports under
 
 1. Layers: worlds < {sim, planners, optigeo} < experiments, and only these arrows
    between packages: sim -> worlds; planners -> optigeo's torch-free inference
-   modules (`INFERENCE_MODULES`); optigeo -> nothing (the training core stands
+   modules (`INFERENCE_MODULES`) and the import-free `worlds.pose`; optigeo -> nothing (the training core stands
    alone); experiments -> all four. Nothing imports experiments.
 2. Third-party limits: planners is numpy-only navigation (no mujoco, no torch); sim
    never imports torch; the inference modules and what they import stay torch-free.
@@ -35,10 +35,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("worlds", "sim", "planners", "optigeo", "experiments")
-ALLOWED = {"worlds": set(), "sim": {"worlds"}, "planners": {"optigeo"}, "optigeo": set(),
+ALLOWED = {"worlds": set(), "sim": {"worlds"}, "planners": {"optigeo", "worlds"}, "optigeo": set(),
            "experiments": {"worlds", "sim", "planners", "optigeo"}}
-# What planners may use of optigeo: the torch-free inference modules (runtime imports geometry).
-INFERENCE_MODULES = {"optigeo.runtime", "optigeo.alignment", "optigeo.geometry", "optigeo.atomic"}
+# What planners may use of optigeo: the torch-free inference modules (runtime imports geometry,
+# both check K with intrinsics).
+INFERENCE_MODULES = {"optigeo.runtime", "optigeo.alignment", "optigeo.geometry", "optigeo.atomic",
+                     "optigeo.intrinsics"}
+# ... and of worlds: the import-free pose type (worlds/__init__ loads its registry lazily)
+PLANNER_MODULES = INFERENCE_MODULES | {"worlds.pose"}
 FORBIDDEN = {"planners": {"mujoco", "torch"}, "sim": {"torch"}}
 TORCH = {"torch", "torchvision", "timm"}
 # Runtime dependencies that one feature alone needs and whose import costs (`python -X
@@ -52,24 +56,10 @@ BACKEND_SPECIFIC = {"mujoco.egl"}  # importable only where EGL is the GL backend
 COMMAND_LAYER = {"experiments.cli", "experiments.commands.args"}  # besides the COMMANDS modules
 IMPORT_NAME = {"stable-baselines3": "stable_baselines3"}
 
-# In-function imports with no reason of rule 5 (module -> names), as found when this test
-# was written: each should move to module level. The test fails when a new one appears,
-# and when one listed here is fixed (then delete it here).
-PENDING: dict[str, set[str]] = {
-    "experiments.calibration.edge_range": {"mujoco", "scipy.ndimage", "sim.render", "sim.sensors",
-                                           "sim.sensors.active_stereo", "worlds", "worlds.optics"},
-    "experiments.study.episode": {"experiments.study.geodesic", "planners.depth_sources", "planners.navigator",
-                                  "planners.types", "sim.camera", "sim.simulator", "worlds", "worlds.static_map"},
-    "experiments.study.figures": {"experiments.study.stats", "worlds", "worlds.static_map"},
-    "experiments.study.video_panel": {"cv2"},
-    "optigeo.export": {"optigeo.augment"},
-    "optigeo.readers": {"PIL"},
-    "optigeo.rehab": {"tqdm"},
-    "optigeo.train": {"optigeo.augment", "optigeo.data", "tqdm"},
-    "sim.render": {"importlib.util"},
-    "sim.sensors.active_stereo": {"sim.mitsuba.scene"},  # sim.mitsuba loads mitsuba only when called
-    "sim.sensors.ir_render": {"sim.mitsuba.scene", "worlds.optics"},
-}
+# In-function imports with no reason of rule 5 still to be hoisted (module -> names): none
+# left. The test fails when a new one appears, and when one listed here is fixed (then delete
+# it here).
+PENDING: dict[str, set[str]] = {}
 
 
 @dataclass(frozen=True)
@@ -201,8 +191,8 @@ def layer_violations(found) -> list[str]:
             continue
         if dst.split(".")[0] not in ALLOWED[src]:
             bad.append(f"{_where(i)}: {src} may import only {sorted(ALLOWED[src]) or 'nothing of the repo'}")
-        elif src == "planners" and dst not in INFERENCE_MODULES:
-            bad.append(f"{_where(i)}: planners may use only {sorted(INFERENCE_MODULES)} of optigeo")
+        elif src == "planners" and dst not in PLANNER_MODULES:
+            bad.append(f"{_where(i)}: planners may use only {sorted(PLANNER_MODULES)} of optigeo and worlds")
     return bad
 
 
@@ -319,3 +309,4 @@ def test_in_function_imports_have_a_reason():
     fixed = {m: sorted(t - found.get(m, set())) for m, t in PENDING.items() if t - found.get(m, set())}
     assert not new, f"in-function imports with no reason (import them at module level): {new}"
     assert not fixed, f"no longer found, delete them from PENDING: {fixed}"
+

@@ -24,9 +24,22 @@ def test_bench_model_writes_its_rows(tmp_path, capsys):
     assert all(r["latency_ms"] > 0 and r["params_M"] > 1 for r in rows)
 
 
+def test_bench_model_times_a_shipped_file_per_network_and_per_frame(tmp_path):
+    """--onnx: the shipped student as it is, the network alone and a whole 106x60 frame."""
+    out = tmp_path / "rows.json"
+    assert main(["bench", "model", "--onnx", "student", "--frame", "106x60", "--repeats", "1", "--warmup", "0",
+                 "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["model"], r["runtime"]) for r in rows] == [("optigeo-student.onnx", "onnxruntime"),
+                                                          ("optigeo-student.onnx", "frame")]
+    assert rows[1]["input"] == "60x106" and all(r["latency_ms"] > 0 and r["file_MB"] > 0 for r in rows)
+
+
 def test_bench_bad_input_exit_2(capsys):
     assert main(["bench", "sim", "--scenes", "glass_tunnel"]) == 2
     assert main(["bench", "model", "--models", "optigeo-xxl"]) == 2
+    assert main(["bench", "model", "--onnx", "missing.onnx"]) == 2
+    assert "no such file" in capsys.readouterr().err
 
 
 def test_bench_pbr_unknown_scene_exit_2(capsys):

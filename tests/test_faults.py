@@ -106,17 +106,23 @@ def _rows(out: Path) -> list[dict]:
                   key=lambda r: (r["scene"], r["trial"], r["source"]))
 
 
-def test_gen_targeted_killed_anywhere_then_rerun_is_identical(tmp_path):
-    args = ["gen-targeted", "--subset", "object", "--scenes", "1", "--views", "4", "--size", "64x48",
-            "--renderer", "mujoco", "--seed", "14"]
+def _kill_rerun_and_compare(args: list[str], tmp_path: Path, kills: int) -> None:
+    """Run `args --out ref` whole, then `kills` times into a fresh --out: kill -9 at a drawn
+    point, rerun the same command, and require the result byte for byte equal to ref."""
     duration = _timed(args + ["--out", str(tmp_path / "ref")])
     ref = _files(tmp_path / "ref")
-    for i, t in enumerate(_kill_points(duration, 2)):
+    for i, t in enumerate(_kill_points(duration, kills)):
         out = tmp_path / f"k{i}"
         _kill_after(args + ["--out", str(out)], t)
         res = _run(args + ["--out", str(out)])
         assert res.returncode == 0, res.stderr
         assert _files(out) == ref, f"kill at {t:.1f} s: rerun differs or left files"
+
+
+def test_gen_targeted_killed_anywhere_then_rerun_is_identical(tmp_path):
+    args = ["gen-targeted", "--subset", "object", "--scenes", "1", "--views", "4", "--size", "64x48",
+            "--renderer", "mujoco", "--seed", "14"]
+    _kill_rerun_and_compare(args, tmp_path, kills=2)
 
 
 def test_gen_data_killed_then_rerun_is_identical_and_clean(tmp_path):
@@ -140,14 +146,7 @@ def test_rehab_killed_anywhere_then_rerun_is_identical(tmp_path):
     assert res.returncode == 0, res.stderr
     before = _files(data)
     args = ["rehab", "--teacher", str(ROOT / "models" / "optigeo-student.onnx"), "--data", str(data), "--threads", "1"]
-    duration = _timed(args + ["--out", str(tmp_path / "ref")])
-    ref = _files(tmp_path / "ref")
-    for i, t in enumerate(_kill_points(duration, 2)):
-        out = tmp_path / f"k{i}"
-        _kill_after(args + ["--out", str(out)], t)
-        res = _run(args + ["--out", str(out)])
-        assert res.returncode == 0, res.stderr
-        assert _files(out) == ref, f"kill at {t:.1f} s: rerun differs or left files"
+    _kill_rerun_and_compare(args, tmp_path, kills=2)
     assert _files(data) == before, "the input dataset is only read"
 
 

@@ -11,7 +11,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from optigeo import checkpoint  # noqa: E402
-from optigeo.models import MODEL_CONFIGS, build_model, count_parameters, tokens_to_size  # noqa: E402
+from optigeo.augment import size_for_tokens  # noqa: E402
+from optigeo.models import MODEL_CONFIGS, build_model, count_parameters  # noqa: E402
 
 CPU_MODELS = ["optigeo-r18", "optigeo-r34", "optigeo-ti8"]
 SMALL = dict(dim_proj=32, head_widths=(16, 16, 16))  # a narrow head keeps these tests fast
@@ -78,13 +79,13 @@ def test_infer_returns_input_resolution():
 
 
 @pytest.mark.parametrize("tokens,aspect,patch", [(1000, 4 / 3, 16), (3600, 16 / 9, 16), (1000, 1.0, 14), (50, 0.5, 8)])
-def test_tokens_to_size(tokens, aspect, patch):
-    h, w = tokens_to_size(tokens, aspect, patch)
+def test_size_for_tokens(tokens, aspect, patch):
+    h, w = size_for_tokens(tokens, aspect, patch)
     assert h % patch == 0 and w % patch == 0
     assert abs(h * w / patch**2 - tokens) / tokens < 0.06
     assert abs(w / h - aspect) / aspect < 0.1
     with pytest.raises(ValueError):
-        tokens_to_size(0, 1.0)
+        size_for_tokens(0, 1.0)
 
 
 def test_onnx_export_matches_torch(tmp_path):

@@ -32,13 +32,22 @@ TINY = {
         "synthetic": {"command": "gen-targeted", "args": {"subset": "general", "scenes": 1, "views": 2,
                                                           "size": "64x48", "renderer": "mujoco", "seed": 1100000000}},
         "heldout": {"command": "gen-data", "args": {**GEN, "frames": 2, "label": "truth", "seed": 1500000000}},
+        "heldout_sensor": {"command": "gen-data", "args": {**GEN, "frames": 2, "label": "sensor",
+                                                           "seed": 1500000000}},
     },
     "teacher": {"data": ["synthetic"], "train": TRAIN},
     "rehab": {"data": "real", "tau": 0.1},
     "student": {"data": ["rehab", "synthetic"], "data_weights": [2, 1], "train": TRAIN},
     "export": {"tokens": 24, "aspect": 1.5},
     "eval": {"splits": ["heldout"], "models": ["student", "teacher", "sensor"], "args": {"tokens": 24}},
+    "ablations": {"base": {"label": "Base", "student_data": ["real", "synthetic"]}, "refine": {"tau": 0.0}},
+    "label_quality": {"data": "heldout_sensor"},
+    "report": [{"title": "Rehab ablation", "rows": ["base", "refine", "student"], "check": "ordered",
+                "paper": "Base > +Refine > +Trim+Refine"}],
 }
+MAIN = ["teacher", "rehab", "student", "export", "eval"]
+ABLATION_STEPS = ["student-base", "eval-base", "rehab-tau0", "student-refine", "eval-refine", "quality-tau0.1",
+                  "quality-tau0"]
 
 
 def _tiny(out: Path) -> dict:
@@ -50,24 +59,30 @@ def _tiny(out: Path) -> dict:
 @pytest.mark.parametrize("name", ["pipeline_compact.json", "pipeline_paper.json"])
 def test_shipped_configs_parse(name):
     cfg = load_config(REPO / "experiments" / "configs" / name)
-    steps = build_steps(cfg, Path("/nonexistent/out"))
-    assert [s.name for s in steps][-5:] == ["teacher", "rehab", "student", "export", "eval"]
+    names = [s.name for s in build_steps(cfg, Path("/nonexistent/out"))]
+    assert [n for n in names if n in MAIN] == MAIN and names.index("teacher") == len(cfg.data)
+    assert all(f"student-{a.name}" in names and f"eval-{a.name}" in names for a in cfg.ablations)
 
 
 def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     out = tmp_path / "pipe"
     # in this process (torch is imported above, before any renderer): no start-up per command
     result = run_pipeline(parse_config(_tiny(out)), runner=run_inline, say=lambda s: None)
-    assert [s["status"] for s in result["steps"]] == ["ran"] * 8
     names = [s["name"] for s in result["steps"]]
-    assert names == ["data-real", "data-synthetic", "data-heldout", "teacher", "rehab", "student", "export", "eval"]
+    data = ["data-real", "data-synthetic", "data-heldout", "data-heldout_sensor"]
+    assert names == data + MAIN + ABLATION_STEPS
+    assert [s["status"] for s in result["steps"]] == ["ran"] * len(names)
     rec = json.loads((out / "pipeline.json").read_text())
     assert rec["git"] and all(s["commands"] and s["wall_s"] >= 0 for s in rec["steps"])
     assert any("--label sensor" in c and "--seed 1000000000" in c for c in rec["steps"][0]["commands"])
     report = (out / "report.md").read_text()
     assert "| rehabilitated | transparent |" in report and "| heldout | sensor | all |" in report
+    assert "### Rehab ablation" in report and "(tau.png)" in report
+    assert "| Base | all |" in report or "not all rows evaluated yet" in report  # two steps may teach nothing
+    assert (out / "tau.png").stat().st_size > 1000
+    assert "--tau 0.0" in " ".join(next(s for s in rec["steps"] if s["name"] == "rehab-tau0")["commands"])
     # two training steps teach nothing: every model's eval exists, unscored frames are named
-    ev = next(out.glob("eval-*"))
+    ev = next(out.glob("eval-????????????"))
     assert sorted(p.name for p in ev.glob("*.json")) == ["heldout__sensor.json", "heldout__student.json",
                                                          "heldout__teacher.json", "stage.json"]
     for m in ("student", "teacher"):
@@ -81,14 +96,15 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     calls = []
     again = run_pipeline(parse_config(_tiny(out)), runner=lambda argv, log: calls.append(argv) or 0,
                          say=lambda s: None)
-    assert calls == [] and [s["status"] for s in again["steps"]] == ["cached"] * 8
+    assert calls == [] and [s["status"] for s in again["steps"]] == ["cached"] * len(names)
 
-    # a changed student reruns the student and what reads it, nothing upstream
+    # a changed student reruns the students and what reads them, nothing upstream
     changed = _tiny(out)
     changed["student"]["train"] = {**TRAIN, "steps": 3}
     cfg = parse_config(changed)
     todo = [s.name for s in build_steps(cfg, out.resolve()) if s.done() is None]
-    assert todo == ["student", "export", "eval"]
+    # (the ablation students share its training settings)
+    assert todo == ["student", "export", "eval", "student-base", "eval-base", "student-refine", "eval-refine"]
 
 
 def test_child_runner_runs_a_command_and_logs_it(tmp_path):
@@ -118,6 +134,14 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path):
     (lambda d: d["eval"].update(splits=["real"]), "held out"),
     (lambda d: d["rehab"].update(tau="x"), "tau"),
     (lambda d: d.update(extra=1), "unknown sections"),
+    (lambda d: d["ablations"].update(bad={"tau": 1.5}), "tau"),
+    (lambda d: d["ablations"].update(student={"tau": 0.2}), "ablations.student"),
+    (lambda d: d["ablations"].update(x={"tau": 0.2, "student_data": ["real"]}), "does not use"),
+    (lambda d: d["ablations"].update(x={"label": "only a label"}), "one change"),
+    (lambda d: d["ablations"].update(x={"student_data": ["heldout"]}), "held out"),
+    (lambda d: d.update(label_quality={"data": "real"}), "held out"),
+    (lambda d: d["report"][0].update(rows=["nope"]), "report[0].rows"),
+    (lambda d: d["report"][0].update(check="best:base2"), "check"),
 ])
 def test_bad_config_refused_before_anything(tmp_path, capsys, edit, match):
     d = _tiny(tmp_path / "new" / "out")
@@ -127,3 +151,40 @@ def test_bad_config_refused_before_anything(tmp_path, capsys, edit, match):
     assert main(["pipeline", "--config", str(path)]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
+
+
+def test_ablation_check_reads_the_transparent_abs_rel_order():
+    from experiments.pipeline.report import ablation_tables
+
+    cfg = parse_config(_tiny(Path("/nonexistent")))
+
+    def evals(base, refine, student):
+        row = lambda v: {"all": {"abs_rel": v / 2, "mae": 0.01}, "transparent": {"abs_rel": v}}  # noqa: E731
+        return {"base": {"heldout": row(base)}, "refine": {"heldout": row(refine)},
+                "student": {"heldout": row(student)}}
+
+    table = cfg.report[0]
+    held = "\n".join(ablation_tables(cfg, evals(0.3, 0.2, 0.1), [table]))
+    assert "Base 0.3000, refine 0.2000" in held and "the expected order holds" in held
+    assert "| Base | all | 0.1500 | - | - | 10.0 |" in held  # MAE in millimetres
+    broken = "\n".join(ablation_tables(cfg, evals(0.3, 0.1, 0.2), [table]))
+    assert "does NOT hold" in broken
+    best = "\n".join(ablation_tables(cfg, evals(0.3, 0.1, 0.2), [{**table, "check": "best:student"}]))
+    assert "best is refine (expected +Trim+Refine)" in best
+
+
+@pytest.mark.slow  # two torchrun launches of two ranks each: minutes on a busy 2-core machine
+def test_check_training_runs_one_ddp_step_per_stage(tmp_path, capsys):
+    """--check-training: one real step of teacher and student, the student on 2 torchrun ranks."""
+    d = _tiny(tmp_path / "never")
+    d["nproc_per_node"] = 2
+    path = tmp_path / "cfg.json"
+    path.write_text(json.dumps(d))
+    out = tmp_path / "check"
+    assert main(["pipeline", "--config", str(path), "--check-training", str(out), "--check-procs", "2"]) == 0
+    res = json.loads((out / "check.json").read_text())
+    assert [(s["stage"], s["ranks"], s["exit"]) for s in res["stages"]] == [("teacher", 2, 0), ("student", 2, 0)]
+    assert all(s["loss"] is not None for s in res["stages"]) and (out / "student" / "last.pt").is_file()
+    assert "torch.distributed.run" in (out / "check.log").read_text()
+    assert not (tmp_path / "never").exists()  # the config's own outputs are untouched
+    assert "student: optigeo-ti8, 2 rank(s) (config: 2)" in capsys.readouterr().out

@@ -284,3 +284,23 @@ def test_a_missing_ray_is_refused_before_anything_is_written(tmp_path, monkeypat
     out = tmp_path / "s"
     assert main(["study", "--scenes", "glass_partition", "--trials", "1", "--ray", "auto", "--out", str(out)]) == 2
     assert "ray extra" in capsys.readouterr().err and not out.exists()
+
+
+def test_compare_finds_every_changed_trial(tmp_path, capsys):
+    """`python -m experiments.study.compare`: the shipped trials match themselves; a changed
+    field, a changed path and a trial missing from the reference are each reported."""
+    from experiments.study.compare import main as compare
+
+    shipped = ROOT / "results" / "study" / "trials.jsonl"
+    assert compare([str(shipped), str(shipped)]) == 0
+    assert "180 identical, 0 differ" in capsys.readouterr().out
+    rows = [json.loads(x) for x in shipped.read_text().splitlines()]
+    rows[0]["wall_s"] = 1e9  # how it ran: ignored
+    rows[1]["outcome"] = "collision" if rows[1]["outcome"] != "collision" else "success"
+    rows[2]["path"] = rows[2]["path"][:-1]
+    rows[3]["trial"] = 999
+    changed = tmp_path / "trials.jsonl"
+    changed.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert compare([str(changed), str(shipped)]) == 1
+    out = capsys.readouterr().out
+    assert "177 identical, 4 differ" in out and "outcome" in out and ": path" in out and "not in" in out

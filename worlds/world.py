@@ -8,13 +8,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-
-class Pose2D(NamedTuple):
-    """A planar pose on the floor (z = 0): metres and radians (yaw about +z)."""
-
-    x: float
-    y: float
-    yaw: float
+from worlds.pose import Pose2D
 
 
 class Region(NamedTuple):

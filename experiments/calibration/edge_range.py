@@ -22,9 +22,15 @@ import itertools
 import math
 from typing import Mapping, NamedTuple, Sequence
 
+import mujoco
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
-from worlds import STUDY_WORLDS
+from sim.render import MujocoRenderer
+from sim.sensors import DepthSensor
+from sim.sensors.active_stereo import ActiveStereoSensor
+from worlds import STUDY_WORLDS, build_world
+from worlds.optics import CLASS_INDEX
 
 EDGE_PX = 4  # glass pixels this close to a non-glass pixel count as the pane's edge
 ON_GLASS = 0.05  # a return within 5% of the glass depth is "the glass itself"
@@ -82,14 +88,6 @@ def render_views(scenes: Sequence[str], seeds: Sequence[int], pbr_cfg, camera,
     """The robot camera (views[0], facing +x) moved to each distance before the first
     glass obstacle, rendered with MuJoCo and measured with the physically based sensor.
     Poses inside a glass case or table, or closer than 0.3 m to the back wall, are skipped."""
-    import mujoco
-    from scipy.ndimage import distance_transform_edt
-
-    from sim.render import MujocoRenderer
-    from sim.sensors.active_stereo import ActiveStereoSensor
-    from worlds import build_world
-    from worlds.optics import CLASS_INDEX
-
     pbr = ActiveStereoSensor(pbr_cfg)
     views = []
     unknown = sorted(set(scenes) - set(STUDY_WORLDS))
@@ -121,8 +119,6 @@ def render_views(scenes: Sequence[str], seeds: Sequence[int], pbr_cfg, camera,
 
 def parametric_depths(cfg, views: Sequence[View]) -> list[np.ndarray]:
     """The parametric sensor's depth on each view's glass pixels, noise seed fixed per view."""
-    from sim.sensors import DepthSensor
-
     sensor = DepthSensor(cfg)
     return [sensor.measure(v.frame, np.random.default_rng([v.seed, int(round(v.distance * 1000)), _NOISE_TAG]))
             [v.glass] for v in views]

@@ -20,6 +20,10 @@ Protocol:
   holes along object outlines count as missed boundaries (lower recall). When the
   ground truth itself has no boundary (its self-F1 is not 1, e.g. ClearGrasp's
   smoothed real D435 ground truth) BF1 is undefined and left out.
+- Radius-1 boundary F1 (`boundary_f1_r1`, MoGe's, the supplement's boundary
+  ablation; `optigeo.metrics.boundary_f1_radius`): per region, over pixel pairs
+  inside the region with a return at both ends; left out where the region's
+  ground truth has no edge.
 - Numbers are means over frames of per-frame metrics (frames where a region is
   empty are skipped for that region; `frames` says how many counted). A frame
   whose prediction cannot be aligned (e.g. constant) is listed as not scored.
@@ -142,6 +146,8 @@ def frame_metrics(pred: np.ndarray, s, align: str, regions: list[str]) -> dict:
         if r == "all":
             if metrics.boundary_f1(s.depth, s.depth) > 0.999:  # gt has edges: F1 defined
                 row["boundary_f1"] = float(metrics.boundary_f1(pred, s.depth))
+        if metrics.boundary_f1_radius(s.depth, s.depth, m) > 0.999:  # the region has edges: F1 defined
+            row["boundary_f1_r1"] = metrics.boundary_f1_radius(pred, s.depth, m)
         out[r] = row
     return out
 

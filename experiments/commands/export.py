@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tokens", type=int, default=1000, help="patch budget of the input size (default 1000)")
     parser.add_argument("--aspect", type=float, default=1.767, help="input width/height (default 1.767, D435)")
     parser.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
+    parser.add_argument("--weights", default="fp32", choices=("fp32", "fp16"),
+                        help="weight storage: fp16 halves the file, compute stays fp32 (default fp32)")
     parser.add_argument("--expect", default=None, metavar="MODEL",
                         help="fail unless the checkpoint holds this model preset (e.g. optigeo-s)")
 
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix != ".onnx":
         raise ValueError(f"--out {args.out!r}: expected a path ending in .onnx")
     torch.set_num_threads(1)  # OpenMP spinning stalls on a shared CPU; export is not timing-critical
-    cfg = ExportConfig(tokens=args.tokens, aspect=args.aspect, opset=args.opset)
+    cfg = ExportConfig(tokens=args.tokens, aspect=args.aspect, opset=args.opset, weights=args.weights)
     model = load_checkpoint(args.checkpoint, "checkpoint", expect=args.expect)
     report = export_onnx(model, out, cfg)
     print(json.dumps(report, indent=2))

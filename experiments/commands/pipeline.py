@@ -12,6 +12,11 @@ HELP = ("run the paper's recipe end to end (data, teacher, rehab, student, expor
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="pipeline JSON (experiments/configs/pipeline_*.json)")
     parser.add_argument("--dry-run", action="store_true", help="print every step's commands and state; run nothing")
+    parser.add_argument("--check-training", metavar="OUT", default=None,
+                        help="build the config's teacher and student and run one training step of each (with its "
+                             "DDP ranks) on a tiny generated dataset in OUT; nothing else runs")
+    parser.add_argument("--check-procs", type=int, default=2, metavar="N",
+                        help="with --check-training: at most N ranks per step (default 2)")
     parser.add_argument("--inline", action="store_true",
                         help="run every command in this process (no interpreter start-up per command)")
 
@@ -41,6 +46,15 @@ def run(args: argparse.Namespace) -> int:
     from experiments.pipeline.steps import build_steps, commands
 
     cfg = load_config(args.config)
+    if args.check_training is not None:
+        from experiments.pipeline.check import check_training
+
+        result = check_training(cfg, args.check_training, run_child, args.check_procs)
+        for s in result["stages"]:
+            print(f"{s['stage']}: {s['model']}, {s['ranks']} rank(s) (config: {s['config_ranks']}), one step in "
+                  f"{s['wall_s']} s, loss {s['loss']}")
+        print(f"peak RSS of a rank: {result['peak_rss_gib']} GiB; {Path(args.check_training) / 'check.json'}")
+        return 0
     if args.dry_run:
         for step in build_steps(cfg, Path(cfg.out).resolve()):
             state = "done" if step.done() else "to run"

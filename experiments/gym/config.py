@@ -68,13 +68,14 @@ class GlassNavConfig:
     scene: str | None = None
     world_seed: int | None = None
     source: str = "sensor"
-    sensor: str = "d435"
-    width: int = 424
-    height: int = 240
-    fovy_deg: float = 58.0
-    time_limit: float = 90.0
-    control_rate: float = 10.0
-    perception_rate: float = 5.0
+    # the study's camera, sensor and rates unless told otherwise
+    sensor: str = TrialConfig.sensor
+    width: int = TrialConfig.width
+    height: int = TrialConfig.height
+    fovy_deg: float = TrialConfig.fovy_deg
+    time_limit: float = TrialConfig.time_limit
+    control_rate: float = TrialConfig.control_rate
+    perception_rate: float = TrialConfig.perception_rate
     action_repeat: int = 1
     controller: Literal["policy", "residual"] = "policy"
     normalized_actions: bool = False

@@ -1,14 +1,31 @@
 """The pipeline's JSON config: datasets, teacher, rehab, student, export, eval.
 
-    {"name": "compact", "out": "runs/pipeline/compact", "threads": 2,
+    {"name": "compact", "out": "runs/pipeline/compact", "threads": 2, "nproc_per_node": 1,
      "data": {"<name>": {"command": "gen-data" | "gen-targeted", "args": {"<flag>": value}}},
      "teacher": {"data": ["<name>", ...], "data_weights": [..] | null, "train": {TrainConfig fields}},
      "rehab":   {"data": "<name>", "tau": 0.1, "tokens": null},
      "student": {"data": ["rehab" | "<name>", ...], "data_weights": [..] | null, "train": {...}},
      "export":  {"tokens": 28, "aspect": 1.767},
-     "eval":    {"splits": ["<name>", ...], "models": ["student", "teacher", "sensor"], "args": {...}}}
+     "eval":    {"splits": ["<name>", ...], "models": ["student", "teacher", "sensor"], "args": {...},
+                 "external": {"<name>": "<dataset folder>"}},
+     "ablations": {"<name>": {"label": "...", "tau": 0.0, "student_data": [...], "data_weights": [...]}},
+     "label_quality": {"data": "<name>"},
+     "report": [{"title": "...", "rows": ["base", "student", ...], "check": "ordered" | "best:<row>" | "none",
+                 "paper": "the paper's direction of effect"}]}
 
-`args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
+`ablations` (optional): students trained like `student` with one thing changed and
+evaluated like it (from their checkpoints): `tau` rehabilitates the real data again
+at that tau (the student's "rehab" then means that dataset), `student_data` /
+`data_weights` replace the student's datasets. `label_quality` (optional): a held-out
+dataset with sensor labels and clean truth; it is rehabilitated at every tau used,
+only to score the labels (never trained on). `eval.external` (optional): datasets
+outside the pipeline (e.g. the real D435 frames in data/) evaluated like the splits. `report` (optional): the ablation tables
+of report.md, rows named by ablation (or "student", the pipeline's own), listed worst
+first when `check` is "ordered" (the report says whether transparent AbsRel falls
+along them on each split).
+
+`nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
+--nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
 become comma lists. The pipeline sets every path (`--out`, a training config's
 `data` and `out`) itself, so those may not appear. Everything is checked when the
 config is read, with the commands' own parsers: a bad value names its field.
@@ -24,9 +41,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 DATA_COMMANDS = {"gen-data": "experiments.commands.gen_data", "gen-targeted": "experiments.commands.gen_targeted"}
-EVAL_MODELS = ("student", "teacher", "sensor")
+EVAL_MODELS = ("student", "student-metric", "teacher", "sensor")  # student-metric: the student, not aligned
 REHAB_NAME = "rehab"  # the student's name for the rehabilitated dataset
 SECTIONS = ("name", "out", "threads", "data", "teacher", "rehab", "student", "export", "eval")
+OPTIONAL = ("threads", "nproc_per_node", "ablations", "label_quality", "report")
+REPORT_FIELDS = ("title", "rows", "check", "paper")
+ABLATION_FIELDS = ("label", "tau", "student_data", "data_weights")
+MAIN_STUDENT = "student"  # the ablation tables' name for the pipeline's own student
 
 
 def flag_args(args: dict) -> list[str]:
@@ -94,6 +115,40 @@ def _train_spec(d: dict, where: str, names: set[str]) -> TrainSpec:
 
 
 @dataclass(frozen=True)
+class Ablation:
+    """A student trained like the pipeline's with `tau` (rehab) or its datasets changed."""
+
+    name: str
+    label: str
+    tau: float | None
+    student: TrainSpec
+
+
+def _ablations(d: dict, where: str, student: TrainSpec, names: set[str], main_tau: float) -> tuple[Ablation, ...]:
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected an object of named ablations")
+    out = []
+    for name, a in d.items():
+        at = f"{where}.{name}"
+        if not (isinstance(name, str) and name.replace("-", "").replace(".", "").replace("_", "").isalnum()
+                and name != MAIN_STUDENT):
+            raise ValueError(f"{at}: a name of letters, digits, '.', '-', '_' (not {MAIN_STUDENT!r})")
+        if not isinstance(a, dict) or set(a) - set(ABLATION_FIELDS) or not set(a) - {"label"}:
+            raise ValueError(f"{at}: expected some of {list(ABLATION_FIELDS)} (and one change)")
+        tau = a.get("tau")
+        if tau is not None and not (isinstance(tau, (int, float)) and 0 <= tau < 1):
+            raise ValueError(f"{at}.tau={tau!r}: expected a number in [0, 1)")
+        data = a.get("student_data", list(student.data))
+        weights = a.get("data_weights", None if "student_data" in a else student.data_weights)
+        spec = _train_spec({"data": data, "data_weights": weights, "train": student.train}, at, names)
+        if tau is not None and REHAB_NAME not in spec.data:
+            raise ValueError(f"{at}: tau changes the rehab data, which its student_data does not use")
+        out.append(Ablation(name, str(a.get("label", name)), None if tau is None or tau == main_tau else float(tau),
+                            spec))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """A whole pipeline (see the module docstring); built by `load_config`."""
 
@@ -106,21 +161,35 @@ class PipelineConfig:
     export: dict
     eval: dict
     threads: int = 2
+    nproc_per_node: int = 1
+    ablations: tuple[Ablation, ...] = ()
+    label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
+    report: tuple[dict, ...] = ()
     source: dict = field(default_factory=dict)  # the JSON as read, recorded in the outputs
+
+    def taus(self) -> list[float]:
+        """Every rehab tau in use: the pipeline's, then the ablations' own."""
+        own = sorted({a.tau for a in self.ablations if a.tau is not None})
+        return [float(self.rehab.get("tau", 0.1)), *own]
 
 
 def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     """Validate a config object; ValueError naming the field and the problem."""
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a JSON object")
-    unknown, missing = sorted(set(d) - set(SECTIONS)), sorted(set(SECTIONS) - set(d) - {"threads"})
+    unknown = sorted(set(d) - set(SECTIONS) - set(OPTIONAL))
+    missing = sorted(set(SECTIONS) - set(d) - set(OPTIONAL))
     if unknown or missing:
-        raise ValueError(f"{where}: unknown sections {unknown}, missing {missing}; valid: {list(SECTIONS)}")
+        raise ValueError(f"{where}: unknown sections {unknown}, missing {missing}; valid: {list(SECTIONS)} "
+                         f"(optional: {list(OPTIONAL)})")
     if not isinstance(d["name"], str) or not d["name"] or not isinstance(d["out"], str) or not d["out"]:
         raise ValueError(f"{where}: name and out must be non-empty strings")
     threads = d.get("threads", 2)
     if not isinstance(threads, int) or not 1 <= threads <= 64:
         raise ValueError(f"{where}.threads={threads!r}: expected an integer in 1..64")
+    procs = d.get("nproc_per_node", 1)
+    if not isinstance(procs, int) or isinstance(procs, bool) or not 1 <= procs <= 1024:
+        raise ValueError(f"{where}.nproc_per_node={procs!r}: expected an integer in 1..1024")
     data = d["data"]
     if not isinstance(data, dict) or not data or REHAB_NAME in data:
         raise ValueError(f"{where}.data: expected named datasets (not called {REHAB_NAME!r})")
@@ -140,18 +209,53 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     _check_flags("experiments.commands.export", d["export"], f"{where}.export", {"out": "x.onnx"}, ("last.pt",))
     ev = d["eval"] if isinstance(d["eval"], dict) else {}
     splits, models = ev.get("splits", []), ev.get("models", [])
-    if (set(ev) - {"splits", "models", "args"} or not splits or any(s not in data for s in splits) or not models
-            or any(m not in EVAL_MODELS for m in models)):
+    external = ev.get("external", {})
+    if (set(ev) - {"splits", "models", "args", "external"} or not splits or any(s not in data for s in splits)
+            or not models or any(m not in EVAL_MODELS for m in models) or not isinstance(external, dict)
+            or set(external) & set(data)):
         raise ValueError(f"{where}.eval: splits must name some of {sorted(data)}, models some of {list(EVAL_MODELS)}"
-                         ", args (optional) eval's flags")
+                         ", args (optional) eval's flags, external (optional) {name: dataset folder} with names "
+                         "not used by data")
+    for name, folder in external.items():
+        if not isinstance(folder, str) or not Path(folder).is_dir():
+            raise ValueError(f"{where}.eval.external.{name}: {folder!r} is not a dataset folder")
     _check_flags("experiments.commands.eval", ev.get("args", {}), f"{where}.eval.args",
                  {"model": "m", "data": "d", "json": "j", "threads": threads, "force": True})
-    overlap = sorted(set(splits) & (set(teacher.data) | set(student.data) | {rehab["data"]}))
+    ablations = _ablations(d.get("ablations", {}), f"{where}.ablations", student, set(data) | {REHAB_NAME},
+                           rehab.get("tau", 0.1))
+    quality = d.get("label_quality")
+    if quality is not None and (not isinstance(quality, dict) or set(quality) != {"data"}
+                                or quality["data"] not in data):
+        raise ValueError(f"{where}.label_quality: expected {{\"data\": one of {sorted(data)}}}")
+    quality = None if quality is None else quality["data"]
+    trained = set(teacher.data) | {rehab["data"]} | {n for s in (student, *(a.student for a in ablations))
+                                                     for n in s.data}
+    overlap = sorted((set(splits) | {quality} - {None}) & trained)
     if overlap:
-        raise ValueError(f"{where}.eval.splits: {overlap} are also trained on; held-out splits must stay held out")
+        raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality) and also trained on; "
+                         "held-out splits must stay held out")
+    tables = _report(d.get("report", []), f"{where}.report", {MAIN_STUDENT, *(a.name for a in ablations)})
     return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
-                          {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {}))},
-                          threads, d)
+                          {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
+                           **({"external": dict(external)} if external else {})},
+                          threads, procs, ablations, quality, tables, d)
+
+
+def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:
+    if not isinstance(tables, list):
+        raise ValueError(f"{where}: expected a list of tables")
+    for i, t in enumerate(tables):
+        at = f"{where}[{i}]"
+        if not isinstance(t, dict) or set(t) != set(REPORT_FIELDS):
+            raise ValueError(f"{at}: expected the fields {list(REPORT_FIELDS)}")
+        rows = t["rows"]
+        if not isinstance(rows, list) or not rows or any(r not in students for r in rows):
+            raise ValueError(f"{at}.rows: {rows!r} must name some of {sorted(students)}")
+        check = t["check"]
+        if not (check in ("ordered", "none") or (isinstance(check, str) and check.startswith("best:")
+                                                 and check[5:] in rows)):
+            raise ValueError(f"{at}.check={check!r}: expected 'ordered', 'none' or 'best:<one of its rows>'")
+    return tuple(dict(t) for t in tables)
 
 
 def load_config(path: str | os.PathLike) -> PipelineConfig:

@@ -1,4 +1,5 @@
-"""The pipeline's steps: data -> teacher -> rehab -> student -> export -> eval.
+"""The pipeline's steps: data -> teacher -> rehab -> student -> export -> eval, then
+the ablations (rehab at another tau -> student -> eval) and the label-quality rehabs.
 
 A step is a name, its parameters, the steps it reads, and the `optigeo` commands
 that make its outputs inside its folder (a dataset in `data/`, a training run in
@@ -35,6 +36,7 @@ class Step:
     key: str = ""
     folder: Path = field(default_factory=Path)
     train: dict | None = None  # TrainConfig fields written to TRAIN_CONFIG before the commands
+    procs: int = 1  # a training step's DDP ranks (`optigeo train --nproc-per-node`)
     argv: list[list[str]] = field(default_factory=list)
 
     def done(self) -> dict | None:
@@ -67,37 +69,69 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
     for name, spec in cfg.data.items():
         add(Step(_data_name(name), "data", {"command": spec["command"], "args": spec.get("args", {})}, []))
 
-    def dataset_folder(name: str) -> str:
-        return str(steps["rehab" if name == REHAB_NAME else _data_name(name)].folder / DATA_DIR)
+    def dataset_folder(name: str, rehab: str = "rehab") -> str:
+        return str(steps[rehab if name == REHAB_NAME else _data_name(name)].folder / DATA_DIR)
 
-    def train_step(name: str, spec: TrainSpec, deps: list[str]) -> Step:
-        step = add(Step(name, name, {"train": spec.train, "data": list(spec.data),
-                                     "data_weights": spec.data_weights}, deps))
-        step.train = spec.config([dataset_folder(n) for n in spec.data], str(step.folder / RUN_DIR))
+    def data_deps(names, rehab: str = "rehab") -> list[str]:
+        return [rehab if n == REHAB_NAME else _data_name(n) for n in names]
+
+    def train_step(name: str, spec: TrainSpec, rehab: str = "rehab") -> Step:
+        params = {"train": spec.train, "data": list(spec.data), "data_weights": spec.data_weights}
+        if cfg.nproc_per_node > 1:  # DDP ranks change the effective batch, so they are part of the key
+            params["nproc_per_node"] = cfg.nproc_per_node
+        step = add(Step(name, "teacher" if name == "teacher" else "student", params, data_deps(spec.data, rehab)))
+        step.procs = cfg.nproc_per_node
+        step.train = spec.config([dataset_folder(n, rehab) for n in spec.data], str(step.folder / RUN_DIR))
         return step
 
-    def data_deps(names) -> list[str]:
-        return ["rehab" if n == REHAB_NAME else _data_name(n) for n in names]
-
-    teacher = train_step("teacher", cfg.teacher, data_deps(cfg.teacher.data))
+    teacher = train_step("teacher", cfg.teacher)
     teacher_ckpt = str(teacher.folder / RUN_DIR / "last.pt")
-    real = _data_name(cfg.rehab["data"])
     rehab_args = {k: v for k, v in cfg.rehab.items() if k != "data"}
-    rehab = add(Step("rehab", "rehab", {"args": rehab_args}, ["teacher", real]))
-    rehab.argv = [["rehab", "--teacher", teacher_ckpt, "--data", dataset_folder(cfg.rehab["data"]),
-                   "--out", dataset_folder(REHAB_NAME), *flag_args({"threads": cfg.threads, **rehab_args})]]
-    student = train_step("student", cfg.student, data_deps(cfg.student.data))
+
+    def rehab_step(name: str, data: str, tau: float | None) -> Step:
+        args = rehab_args if tau is None else {**rehab_args, "tau": tau}
+        step = add(Step(name, "rehab", {"args": args}, ["teacher", _data_name(data)]))
+        step.argv = [["rehab", "--teacher", teacher_ckpt, "--data", dataset_folder(data),
+                      "--out", str(step.folder / DATA_DIR), *flag_args({"threads": cfg.threads, **args})]]
+        return step
+
+    rehab_step("rehab", cfg.rehab["data"], None)
+    student = train_step("student", cfg.student)
     export = add(Step("export", "export", {"args": cfg.export}, ["student"]))
     onnx = str(export.folder / "student.onnx")
     export.argv = [["export", str(student.folder / RUN_DIR / "last.pt"), "--out", onnx, "--force",
                     *flag_args(cfg.export)]]
-    models = {"student": onnx, "teacher": teacher_ckpt, "sensor": "sensor"}
-    splits = [_data_name(s) for s in cfg.eval["splits"]]
-    ev = add(Step("eval", "eval", dict(cfg.eval), ["export", "teacher", *splits]))
-    ev.argv = [["eval", "--model", models[m], "--data", dataset_folder(s),
-                "--json", str(ev.folder / f"{s}__{m}.json"), "--threads", str(cfg.threads), "--force",
-                *flag_args(cfg.eval["args"])]
-               for s in cfg.eval["splits"] for m in cfg.eval["models"]]
+    models = {"student": onnx, "student-metric": onnx, "teacher": teacher_ckpt, "sensor": "sensor"}
+
+    folders = {**{s: dataset_folder(s) for s in cfg.eval["splits"]},
+               **{n: str(Path(f).resolve()) for n, f in cfg.eval.get("external", {}).items()}}
+
+    def own_tokens(spec: TrainSpec) -> dict:
+        """A checkpoint is evaluated at its training's token budget (when it set one)."""
+        tokens = (spec.train.get("augment") or {}).get("tokens")
+        return {} if tokens is None else {"tokens": tokens}
+
+    def eval_step(name: str, models: dict[str, str], deps: list[str], own: dict[str, dict]) -> Step:
+        params = {**cfg.eval, "models": list(models)}
+        step = add(Step(name, "eval", params, [*deps, *(_data_name(s) for s in cfg.eval["splits"])]))
+        step.argv = [["eval", "--model", model, "--data", folder,
+                      "--json", str(step.folder / f"{s}__{m}.json"), "--threads", str(cfg.threads), "--force",
+                      *flag_args({**cfg.eval["args"], **own.get(m, {})})]
+                     for s, folder in folders.items() for m, model in models.items()]
+        return step
+
+    eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
+              {"student-metric": {"align": "none"}, "teacher": own_tokens(cfg.teacher)})
+    for a in cfg.ablations:
+        rehab_name = "rehab" if a.tau is None else f"rehab-tau{a.tau:g}"
+        if rehab_name not in steps:
+            rehab_step(rehab_name, cfg.rehab["data"], a.tau)
+        st = train_step(f"student-{a.name}", a.student, rehab_name)
+        eval_step(f"eval-{a.name}", {"student": str(st.folder / RUN_DIR / "last.pt")}, [st.name],
+                  {"student": own_tokens(a.student)})
+    if cfg.label_quality is not None:
+        for tau in cfg.taus():
+            rehab_step(f"quality-tau{tau:g}", cfg.label_quality, tau)
     for name, spec in cfg.data.items():
         step = steps[_data_name(name)]
         step.argv = [[spec["command"], "--out", str(step.folder / DATA_DIR), *flag_args(spec.get("args", {}))]]
@@ -109,6 +143,8 @@ def commands(step: Step) -> list[list[str]]:
     if step.train is None:
         return step.argv
     argv = ["train", "--config", str(step.folder / TRAIN_CONFIG)]
+    if step.procs > 1:
+        argv += ["--nproc-per-node", str(step.procs)]
     if (step.folder / RUN_DIR / "last.pt").is_file():
         argv.append("--resume")
     return [argv]

@@ -13,7 +13,6 @@ A baseline (`experiments/configs/regress_<suite>_baseline.json`, written by
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from experiments.regress.gate import counts, trial_key
@@ -21,6 +20,7 @@ from experiments.regress.suite import Suite
 from experiments.stress.sources import Source, display_spec
 from experiments.study.runner import StudyConfig, read_log, run_study
 from experiments.study.stats import wilson_interval
+from optigeo.atomic import read_json_object
 
 BASELINE_TRIAL_KEYS = ("scene", "trial", "seed", "source", "outcome", "collided_with", "collided_class", "time_s",
                        "path_length")
@@ -57,13 +57,13 @@ def make_baseline(suite: Suite, setup: dict, sources: tuple[Source, ...], rows: 
 
 def load_baseline(path: Path) -> dict:
     """A baseline file; FileNotFoundError / ValueError naming the file and how to make one."""
-    if not path.is_file():
-        raise FileNotFoundError(f"baseline {path} does not exist; make it with --update-baseline")
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"baseline {path} is not valid JSON ({exc}); remake it with --update-baseline") from None
-    missing = [k for k in ("suite", "setup", "sources", "trials") if not isinstance(data, dict) or k not in data]
+        data = read_json_object(path, "baseline")
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(f"{exc}; make it with --update-baseline") from None
+    except ValueError as exc:
+        raise ValueError(f"{exc}; remake it with --update-baseline") from None
+    missing = [k for k in ("suite", "setup", "sources", "trials") if k not in data]
     if missing:
         raise ValueError(f"baseline {path} lacks {missing}; remake it with --update-baseline")
     return data

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from experiments.study.trial import TrialConfig
+from optigeo.atomic import read_json_object
 from planners.config import DEFAULT_NAV_PROFILE
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -88,12 +89,7 @@ def load_suite(name: str) -> Suite:
     if path.stem.endswith("_baseline") or not path.is_file():
         raise ValueError(f"--suite {name!r}: no such suite; expected one of {available_suites()} "
                          f"(files {CONFIGS.name}/regress_<name>.json) or a path to a suite's .json file")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object with the suite's keys")
+    data = read_json_object(path, "suite")
     valid = [f.name for f in fields(Suite) if f.name != "name"]
     unknown = sorted(set(data) - set(valid))
     if unknown:

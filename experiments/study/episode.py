@@ -20,6 +20,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from experiments.study.geodesic import shortest_path_length
+from planners.depth_sources import make_depth_source
+from planners.navigator import Navigator
+from planners.types import Obs
+from sim.camera import CameraSpec
+from sim.simulator import Simulator
+from worlds import build_world
+from worlds.static_map import footprint_map
+
 if TYPE_CHECKING:
     from experiments.study.trial import TrialConfig
 
@@ -31,12 +40,6 @@ class Episode:
     """
 
     def __init__(self, scene: str, seed: int, source_spec: str, cfg: TrialConfig) -> None:
-        from planners.depth_sources import make_depth_source
-        from planners.navigator import Navigator
-        from sim.camera import CameraSpec
-        from sim.simulator import Simulator
-        from worlds import build_world
-
         self.cfg = cfg
         self.world = build_world(scene, seed)
         self.source = make_depth_source(source_spec)
@@ -59,9 +62,6 @@ class Episode:
 
     def shortest_path(self) -> float:
         """m: the geodesic start-goal length around every obstacle, glass included (SPL's l_i)."""
-        from experiments.study.geodesic import shortest_path_length
-        from worlds.static_map import footprint_map
-
         truth = footprint_map(self.world.model)
         return shortest_path_length(truth.occupied, truth.origin, truth.resolution, self.world.start[:2],
                                     self.world.goal, clearance=self.sim.robot_cfg.width / 2)
@@ -69,8 +69,6 @@ class Episode:
     def perceive(self) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """(depth (H, W) float32 metres from the source, K (3, 3), T_world_cam (4, 4)) on a
         perception tick (every `frame_every`-th control tick), else (None, None, None)."""
-        from planners.types import Obs
-
         if self.steps % self.frame_every:
             return None, None, None
         obs = self.sim.observe()

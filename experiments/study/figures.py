@@ -13,7 +13,10 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from experiments.study.stats import wilson_interval
 from optigeo.atomic import atomic_write_bytes
+from worlds import build_world
+from worlds.static_map import glass_map
 
 OUTCOME_COLOURS = {"success": "#2ca02c", "collision": "#d62728", "timeout": "#ff7f0e", "gave_up": "#9467bd",
                    "error": "#7f7f7f"}
@@ -40,9 +43,6 @@ def _save(fig, path: Path) -> None:
 
 def _world_image(scene: str, seed: int):
     """(RGB image, extent, world) of one trial's world: known map dark, glass blue."""
-    from worlds import build_world
-    from worlds.static_map import glass_map
-
     world = build_world(scene, seed)
     sm = world.static_map
     glass = glass_map(world.model, sm)
@@ -110,8 +110,6 @@ def map_figure(path: Path, scene: str, rows: list[dict]) -> None:
 
 
 def bar_figure(path: Path, results: dict, scenes: list[str]) -> None:
-    from experiments.study.stats import wilson_interval
-
     plt = _pyplot()
     sources = list(results["sources"])
     groups = scenes + ["average"]

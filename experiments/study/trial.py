@@ -14,6 +14,7 @@ from experiments.study.episode import Episode
 from experiments.study.video_panel import video_panel
 from planners.config import DEFAULT_NAV_PROFILE, LOCAL_CONTROLLERS, NavConfig, nav_config
 from planners.depth_sources import DepthSourceError
+from sim.camera import CameraSpec
 from sim.sensors import any_sensor_config
 
 OUTCOMES = ("success", "collision", "timeout", "gave_up", "error")
@@ -57,9 +58,9 @@ class TrialConfig:
 
     sensor: str = "d435"
     sensor_overrides: tuple[tuple[str, float | bool], ...] = ()
-    width: int = 424
-    height: int = 240
-    fovy_deg: float = 58.0
+    width: int = CameraSpec.width
+    height: int = CameraSpec.height
+    fovy_deg: float = CameraSpec.fovy_deg
     time_limit: float = 90.0
     control_rate: float = 10.0
     perception_rate: float = 5.0

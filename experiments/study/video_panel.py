@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
 def _colour_depth(depth: np.ndarray | None, shape, vmax: float = 6.0) -> np.ndarray:
-    import cv2
-
     if depth is None:
         return np.zeros((*shape, 3), np.uint8)
     d = np.clip(np.nan_to_num(depth, posinf=0.0) / vmax, 0, 1)
@@ -18,8 +17,6 @@ def _colour_depth(depth: np.ndarray | None, shape, vmax: float = 6.0) -> np.ndar
 
 def video_panel(rgb, sensor_depth, depth_used, debug, pose) -> np.ndarray:
     """One (H, 4W, 3) uint8 video frame."""
-    import cv2
-
     h, w = rgb.shape[:2]
     cost = np.asarray(debug.costs, np.float32)
     img = np.full((*cost.shape, 3), 255, np.uint8)

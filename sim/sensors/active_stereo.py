@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sim.camera import CameraSpec
+from sim.mitsuba.scene import choose_variant, load_mitsuba
 from sim.sensors.active_stereo_config import ActiveStereoConfig
 from sim.sensors.ir_render import ir_scene
 from sim.sensors.stereo_match import MatcherParams, block_median, disparity_to_depth, dot_pattern, match
@@ -165,8 +166,6 @@ class ActiveStereoSensor:
         return out[0], out[1]
 
     def _mitsuba(self):
-        from sim.mitsuba.scene import choose_variant, load_mitsuba
-
         mi = load_mitsuba(self._variant or choose_variant())
         if mi.variant().startswith("scalar"):
             raise ValueError(f"{self.cfg.preset} renders with a vectorised Mitsuba variant (llvm_ad_rgb needs "

@@ -21,7 +21,9 @@ import math
 
 import numpy as np
 
-from worlds.optics import CLASS_INDEX
+from sim.mitsuba.scene import (geom_rgba, load_scene, mitsuba_camera_to_world, scene_dict, sensor_dict, set_bsdf,
+                               srgb_to_linear, texture_id, texture_image)
+from worlds.optics import CLASS_INDEX, geom_classes
 
 _OPAQUE = CLASS_INDEX["opaque"]
 
@@ -29,8 +31,6 @@ _OPAQUE = CLASS_INDEX["opaque"]
 def ir_albedo(model, lo: float, hi: float) -> np.ndarray:
     """(ngeom,) NIR albedo lo + (hi - lo) * Y, Y the linear (Rec. 709) luminance of each
     geom's visible colour (rgba times its texture's mean, when it has one)."""
-    from sim.mitsuba.scene import geom_rgba, srgb_to_linear, texture_id, texture_image
-
     lum_w = np.array([0.2126, 0.7152, 0.0722])
     textures: dict[int, float] = {}
     out = np.empty(model.ngeom)
@@ -52,8 +52,6 @@ def projector_dict(baseline: float, hfov_deg: float, T_world_cam: np.ndarray, pa
     Measured: a texel of value v gives irradiance pi * power * v at 1 m on its axis."""
     import mitsuba as mi
 
-    from sim.mitsuba.scene import mitsuba_camera_to_world
-
     T = np.array(T_world_cam, dtype=np.float64)
     T[:3, 3] = T[:3, 3] + 0.5 * baseline * T[:3, 0]
     rgb = np.repeat(np.ascontiguousarray(pattern, dtype=np.float32)[..., None], 3, axis=2)
@@ -65,8 +63,6 @@ def projector_dict(baseline: float, hfov_deg: float, T_world_cam: np.ndarray, pa
 def ir_sensor(T_world_cam: np.ndarray, K: np.ndarray, width: int, height: int, spp: int) -> dict:
     """An IR imager: the converter's exact-K camera with stratified (multi-jitter) samples,
     which integrate the dots' pixel coverage with less noise than independent ones."""
-    from sim.mitsuba.scene import sensor_dict
-
     sensor = sensor_dict(T_world_cam, K, width, height, spp=spp)
     sensor["sampler"] = {"type": "multijitter", "sample_count": int(spp)}
     return sensor
@@ -84,9 +80,7 @@ def ir_scene(model, data, cfg, T_left: np.ndarray, T_right: np.ndarray, K: np.nd
     Returns:
         (mitsuba Scene, left Sensor, right Sensor).
     """
-    from sim.mitsuba.scene import load_scene, scene_dict, set_bsdf
-    from sim.sensors.ir_integrator import register
-    from worlds.optics import geom_classes
+    from sim.sensors.ir_integrator import register  # imports mitsuba and drjit
 
     converted = scene_dict(model, data, T_left, K, width, height, spp=cfg.spp, max_depth=cfg.max_bounces,
                            lights=False)

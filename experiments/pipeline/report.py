@@ -1,0 +1,184 @@
+"""report.md (and tau.png) of a pipeline run: steps and wall times, label quality per tau,
+the held-out evaluation, and the ablation tables beside the paper's direction of effect.
+
+Every number is read from the steps' own outputs (`label_quality.json` of the rehab
+steps, the `optigeo eval` JSONs); a missing output leaves its row out, so a report of
+an unfinished run shows what is done.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from experiments.pipeline.config import MAIN_STUDENT, PipelineConfig
+from experiments.pipeline.steps import DATA_DIR, Step
+
+TAU_PLOT = "tau.png"
+# (eval key, column, format); MAE is reported in millimetres as the paper does
+DEPTH_COLUMNS = (("abs_rel", "AbsRel", ".4f"), ("silog", "SiLog", ".2f"), ("rmse", "RMSE (m)", ".3f"),
+                 ("mae", "MAE (mm)", ".1f"), ("delta_1.05", "d1.05", ".3f"), ("delta_1.10", "d1.10", ".3f"),
+                 ("delta_1.25", "d1.25", ".3f"), ("boundary_f1_r1", "F1 r1", ".3f"))
+REGIONS = ("all", "transparent")
+
+
+def eval_names(evaluation: dict) -> list[str]:
+    """The evaluated datasets: the held-out splits, then the external folders."""
+    return [*evaluation["splits"], *evaluation.get("external", {})]
+
+
+def _fmt(v, spec: str = ".4f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def student_evals(cfg: PipelineConfig, steps: dict[str, Step]) -> dict[str, dict[str, dict]]:
+    """{student name: {split: eval summary}} for the pipeline's student and every ablation."""
+    folders = {MAIN_STUDENT: steps["eval"].folder, **{a.name: steps[f"eval-{a.name}"].folder for a in cfg.ablations}}
+    out = {}
+    for name, folder in folders.items():
+        got = {s: _read(folder / f"{s}__student.json") for s in eval_names(cfg.eval)}
+        out[name] = {s: r["summary"] for s, r in got.items() if r is not None}
+    return out
+
+
+def _labels(cfg: PipelineConfig) -> dict[str, str]:
+    tau = cfg.rehab.get("tau", 0.1)
+    return {MAIN_STUDENT: f"+Trim+Refine (tau = {tau:g}), the pipeline's student",
+            **{a.name: a.label for a in cfg.ablations}}
+
+
+def _quality_rows(title: str, paths: dict[float, Path]) -> list[str]:
+    lines = [f"### {title}", "", "| tau | label | region | coverage | AbsRel | d1.05 |", "|---:|---|---|---:|---:|---:|"]
+    for tau, path in sorted(paths.items()):
+        q = _read(path)
+        if q is None or q["quality"] is None:
+            continue
+        for label in ("sensor", "rehabilitated"):
+            for region, row in q["quality"][label].items():
+                lines.append(f"| {tau:g} | {label} | {region} | {_fmt(row['coverage'], '.3f')} "
+                             f"| {_fmt(row['abs_rel'])} | {_fmt(row['delta_1.05'], '.3f')} |")
+    return lines + [""]
+
+
+def _rehab_steps(cfg: PipelineConfig, steps: dict[str, Step], prefix: str) -> dict[float, Path]:
+    main = "rehab" if prefix == "rehab" else f"{prefix}-tau{cfg.taus()[0]:g}"
+    names = {cfg.taus()[0]: main, **{t: f"{prefix}-tau{t:g}" for t in cfg.taus()[1:]}}
+    return {t: steps[n].folder / DATA_DIR / "label_quality.json" for t, n in names.items() if n in steps}
+
+
+def _value(evals: dict, name: str, split: str, region: str, key: str):
+    return evals.get(name, {}).get(split, {}).get(region, {}).get(key)
+
+
+def _check(rows: list[str], evals: dict, split: str, check: str, labels: dict[str, str]) -> str:
+    """One sentence on the transparent AbsRel of `rows` against the table's expected effect."""
+    vals = {r: _value(evals, r, split, "transparent", "abs_rel") for r in rows}
+    if any(v is None for v in vals.values()):
+        return "not all rows evaluated yet"
+    text = ", ".join(f"{labels[r].split(' (')[0]} {v:.4f}" for r, v in vals.items())
+    if check == "none":
+        return f"transparent AbsRel {text}"
+    if check == "ordered":
+        ok = all(vals[a] >= vals[b] for a, b in zip(rows, rows[1:]))
+        return f"transparent AbsRel {text}: the expected order {'holds' if ok else 'does NOT hold'}"
+    best = min(vals, key=vals.get)
+    want = check.split(":", 1)[1]
+    return f"transparent AbsRel {text}: best is {labels[best].split(' (')[0]} " \
+           f"({'as expected' if best == want else 'expected ' + labels[want].split(' (')[0]})"
+
+
+def ablation_tables(cfg: PipelineConfig, evals: dict, tables: list[dict]) -> list[str]:
+    labels = _labels(cfg)
+    lines = []
+    for t in tables:
+        rows = [r for r in t["rows"] if r in labels]
+        lines += [f"### {t['title']}", "", f"Paper: {t['paper']}", ""]
+        for split in eval_names(cfg.eval):
+            lines += [f"**{split}** — {_check(rows, evals, split, t['check'], labels)}", "",
+                      "| student | region | " + " | ".join(c for _, c, _ in DEPTH_COLUMNS) + " |",
+                      "|---|---|" + "---:|" * len(DEPTH_COLUMNS)]
+            for r in rows:
+                for region in REGIONS:
+                    row = evals.get(r, {}).get(split, {}).get(region)
+                    if row is None:
+                        continue
+                    cells = [_fmt(row.get(k) * (1000 if k == "mae" else 1) if row.get(k) is not None else None, f)
+                             for k, _, f in DEPTH_COLUMNS]
+                    lines.append(f"| {labels[r]} | {region} | " + " | ".join(cells) + " |")
+            lines.append("")
+    return lines
+
+
+def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path: Path) -> bool:
+    """Transparent AbsRel against tau: each split's student, and the held-out rehabilitated label."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tau_of = {MAIN_STUDENT: cfg.taus()[0]}
+    tau_of.update({a.name: a.tau for a in cfg.ablations if a.tau is not None and a.student.data == cfg.student.data})
+    if len(tau_of) < 2:
+        return False
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for split in cfg.eval["splits"]:
+        pts = sorted((t, _value(evals, n, split, "transparent", "abs_rel")) for n, t in tau_of.items())
+        pts = [(t, v) for t, v in pts if v is not None]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", label=f"student, {split}")
+    q = sorted((t, (_read(p) or {}).get("quality")) for t, p in quality.items())
+    q = [(t, v["rehabilitated"]["transparent"]["abs_rel"]) for t, v in q if v]
+    if q:
+        ax.plot(*zip(*q), marker="s", linestyle="--", color="k", label="rehabilitated label (held-out glass)")
+    ax.set_xlabel("trimming ratio tau")
+    ax.set_ylabel("AbsRel on transparent pixels")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path) -> str:
+    lines = [f"# Pipeline `{result['name']}`", "", f"Commit `{result['git']}`; this run {result['wall_s']} s.", "",
+             "| step | status | wall (s) | key |", "|---|---|---:|---|"]
+    lines += [f"| {r['name']} | {r['status']} | {r['wall_s']} | `{r['key'][:12]}` |" for r in result["steps"]]
+    lines += ["", "## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
+    lines += _quality_rows("Rehabilitated training labels (the real frames)", _rehab_steps(cfg, steps, "rehab"))
+    quality = _rehab_steps(cfg, steps, "quality") if cfg.label_quality else {}
+    if quality:
+        lines += _quality_rows(f"Held-out glass scenes ({cfg.label_quality}), rehabilitated only to be scored",
+                               quality)
+    lines += _eval_table(steps["eval"])
+    evals = student_evals(cfg, steps)
+    if cfg.report:
+        lines += ["## Ablations (scale-shift aligned, transparent AbsRel decides the check)", ""]
+        lines += ablation_tables(cfg, evals, cfg.report)
+    if tau_plot(cfg, evals, quality, out / TAU_PLOT):
+        lines += [f"![transparent AbsRel against tau]({TAU_PLOT})", ""]
+    return "\n".join(lines) + "\n"
+
+
+def _eval_table(ev: Step) -> list[str]:
+    lines = ["## Held-out evaluation (`optigeo eval`)", "",
+             "| split | model | region | frames | coverage | AbsRel | d1.05 | d1.25 | F1 r1 |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    notes: list[str] = []
+    for s in eval_names(ev.params):
+        for m in ev.params["models"]:
+            res = _read(ev.folder / f"{s}__{m}.json")
+            if res is None:
+                continue
+            errors = [f["error"] for f in res["frames"].values() if "error" in f]
+            if errors:
+                notes.append(f"{s} / {m}: {len(errors)} of {len(res['frames'])} frames not scored ({errors[0]})")
+            for region, row in res["summary"].items():
+                lines.append(f"| {s} | {m} | {region} | {row.get('frames', 0)} | {_fmt(row.get('coverage'), '.3f')} "
+                             f"| {_fmt(row.get('abs_rel'))} | {_fmt(row.get('delta_1.05'), '.3f')} "
+                             f"| {_fmt(row.get('delta_1.25'), '.3f')} | {_fmt(row.get('boundary_f1_r1'), '.3f')} |")
+    return lines + [""] + [f"- {n}" for n in notes] + [""]
