@@ -1,10 +1,10 @@
 """Torch-free inference: an exported OptiGeo ONNX file run by onnxruntime + numpy.
 
 `OnnxDepthModel(path).infer(rgb, K)` resizes the image to the model's fixed input
-size, runs it, resizes the outputs back and makes the point map consistent with a
-pinhole camera: with K given, the z-shift that best explains the predicted rays
-through K is solved for (1-D least squares) and points are re-projected from the
-shifted depth with K; without K, focal and shift are recovered together
+size, runs it and makes the point map consistent with a pinhole camera: with K given,
+the z-shift that best explains the predicted rays through K (scaled to the model's
+resolution) is solved for (1-D least squares), the shifted depth is resized to the
+frame and points are re-projected from it with K; without K, focal and shift are recovered together
 (`optigeo.geometry.recover_focal_shift`, principal point at the image centre).
 The scale stays what the model predicts: relative for "affine" models, metres for
 "metric" ones (Prediction.output_type says which).
@@ -20,9 +20,8 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
-from optigeo.geometry import depth_to_points, pixel_grid, recover_focal_shift
+from optigeo.geometry import depth_to_points, recover_focal_shift
 from optigeo.intrinsics import check_intrinsics
 
 INPUT_NAME = "image"
@@ -50,28 +49,41 @@ def _shape(arg) -> list:
     return [d if isinstance(d, int) else str(d) for d in arg.shape]
 
 
-def solve_shift(points: np.ndarray, K: np.ndarray, valid: np.ndarray, max_points: int = 4096) -> float:
+def solve_shift(points: np.ndarray, K: np.ndarray, valid: np.ndarray, max_points: int = 4096,
+                iterations: int = 50) -> float:
     """z-shift d minimising sum ||(fx x/(z+d) + cx, fy y/(z+d) + cy) - (u, v)||^2 over valid pixels.
 
     points: (H, W, 3); K (3, 3) pixels; valid (H, W) bool. Returns 0.0 with < 16 valid pixels.
+    A 1-D bounded Gauss-Newton solve (z + d > 0 on every point used), on at most
+    `max_points` valid pixels (strided subsample).
     """
     h, w = valid.shape
-    uu, vv = pixel_grid(h, w)
     ok = valid & np.isfinite(points).all(-1)
     idx = np.flatnonzero(ok)
     if idx.size < 16:
         return 0.0
     idx = idx[:: max(1, idx.size // max_points)]
     p = points.reshape(-1, 3)[idx].astype(np.float64)
-    du, dv = uu.ravel()[idx] - K[0, 2], vv.ravel()[idx] - K[1, 2]
+    a = np.concatenate([K[0, 0] * p[:, 0], K[1, 1] * p[:, 1]])      # f x, f y
+    b = np.concatenate([idx % w + 0.5 - K[0, 2], idx // w + 0.5 - K[1, 2]])  # u - cx, v - cy (pixel centres)
+    z = np.concatenate([p[:, 2], p[:, 2]])
     lo = -p[:, 2].min() + 1e-6 * (np.ptp(p[:, 2]) + 1e-6)
+    d = max(0.0, lo)
+    for _ in range(iterations):
+        inv = 1.0 / (z + d)
+        r, j = a * inv - b, -a * inv * inv
+        new = max(lo, d - float(r @ j) / max(float(j @ j), 1e-300))
+        converged = abs(new - d) <= 1e-12 * (1.0 + abs(d))
+        d = new
+        if converged:
+            break
+    return float(d)
 
-    def residual(x):
-        z = p[:, 2] + x[0]
-        return np.concatenate([K[0, 0] * p[:, 0] / z - du, K[1, 1] * p[:, 1] / z - dv])
 
-    sol = least_squares(residual, x0=[max(0.0, lo)], bounds=([lo], [np.inf]))
-    return float(sol.x[0])
+def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """K of the same camera after resizing the image by (sx, sy) (continuous pixel
+    coordinates, u = col + 0.5 as `optigeo.geometry.pixel_grid`, scale with the image)."""
+    return np.diag([sx, sy, 1.0]) @ np.asarray(K, dtype=np.float64)
 
 
 class OnnxDepthModel:
@@ -125,6 +137,16 @@ class OnnxDepthModel:
                 raise ValueError(f"{self.path}: expected outputs {OUTPUTS} (float32, H={h}, W={w}); got {found}")
         return h, w
 
+    def _points(self, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """depth_to_points in float32 with the unit rays of (size, K) kept between frames (a
+        camera's K rarely changes; back-projecting at full size cost more than the network)."""
+        key = (depth.shape, K.tobytes())
+        if getattr(self, "_rays_key", None) != key:
+            self._rays = depth_to_points(np.ones(depth.shape), K).astype(np.float32)
+            self._rays_key = key
+        valid = np.isfinite(depth) & (depth > 0)
+        return np.where(valid[..., None], depth[..., None] * self._rays, np.float32(np.inf))
+
     def run(self, image: np.ndarray) -> dict[str, np.ndarray]:
         """Raw graph outputs for a (1, 3, h, w) float32 input in [0, 1]."""
         res = self.session.run(list(OUTPUTS), {INPUT_NAME: np.ascontiguousarray(image, np.float32)})
@@ -139,18 +161,21 @@ class OnnxDepthModel:
         down = self.height * self.width < h * w
         x = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
         out = self.run(x.astype(np.float32).transpose(2, 0, 1)[None] / 255.0)
-        pts = cv2.resize(out["points"][0], (w, h), interpolation=cv2.INTER_LINEAR)
-        prob = cv2.resize(out["mask"][0], (w, h), interpolation=cv2.INTER_LINEAR)
-        valid = prob > 0.5
-        if not valid.any():
-            valid = np.ones_like(valid)
-        if K is None:
-            f, shift = recover_focal_shift(pts, valid)
+        pts_m, prob_m = out["points"][0], out["mask"][0]
+        if K is None:  # focal and shift together, on the frame's pixel grid (square pixels)
+            pts = cv2.resize(pts_m, (w, h), interpolation=cv2.INTER_LINEAR)
+            prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
+            valid = prob > 0.5
+            f, shift = recover_focal_shift(pts, valid if valid.any() else np.ones_like(valid))
             K = np.array([[f, 0.0, w / 2.0], [0.0, f, h / 2.0], [0.0, 0.0, 1.0]])
-        else:
+            depth = pts[..., 2] + shift
+        else:  # the shift at the model's resolution (K scaled to it), then depth resized
             K = check_intrinsics(K, "infer")
-            shift = solve_shift(pts, K, valid)
-        depth = (pts[..., 2] + shift).astype(np.float32)
+            valid_m = prob_m > 0.5
+            shift = solve_shift(pts_m, scale_intrinsics(K, self.width / w, self.height / h),
+                                valid_m if valid_m.any() else np.ones_like(valid_m))
+            depth = cv2.resize(pts_m[..., 2] + np.float32(shift), (w, h), interpolation=cv2.INTER_LINEAR)
+            prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
         depth = np.where(depth > 0, depth, np.inf).astype(np.float32)
-        points = depth_to_points(depth, K).astype(np.float32)
+        points = self._points(depth, K)
         return Prediction(points, depth, prob.astype(np.float32), self.output_type, K)

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 import sim  # noqa: F401  (sets the MUJOCO_GL=egl default before any test module imports mujoco)
@@ -32,3 +33,38 @@ def command_args():
         return args
 
     return make
+
+
+@pytest.fixture
+def ramp_onnx():
+    """ramp_onnx(path, output): a tiny exported 'model' ("affine" | "metric") whose point map
+    is a fixed depth ramp (1-2.3 units), with a confident mask everywhere."""
+    return _ramp_onnx
+
+
+def _ramp_onnx(path, output: str):
+    torch = pytest.importorskip("torch", reason="exporting a test ONNX model needs torch")
+    from optigeo.export import ExportConfig, export_onnx
+    from optigeo.geometry import depth_to_points
+    from optigeo.augment import size_for_tokens
+
+    class _Cfg:
+        name, patch_size = "ramp", 8
+
+    _Cfg.output = output
+    hin, win = size_for_tokens(96, 1.5, 8)
+    kin = np.array([[win * 0.8, 0, win / 2], [0, win * 0.8, hin / 2], [0, 0, 1.0]])
+    ramp = (1.0 + np.linspace(0, 1, hin)[:, None] + 0.3 * np.linspace(0, 1, win)[None, :])
+    pts = torch.tensor(depth_to_points(ramp, kin), dtype=torch.float32)[None]
+
+    class RampNet(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.config = _Cfg()
+            self.register_buffer("pts", pts)
+
+        def forward(self, image):
+            return self.pts + image.mean() * 0, torch.full((1, hin, win), 9.0) + image.mean() * 0
+
+    export_onnx(RampNet(), path, ExportConfig(tokens=96, aspect=1.5))
+    return path

@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 
 from experiments.cli import main
-from experiments.pipeline.config import load_config, parse_config
+from experiments.pipeline.config import flag_args, load_config, parse_config
 from experiments.commands.pipeline import run_inline
 from experiments.pipeline.runner import run_child, run_pipeline
+from experiments.pipeline.card import verify_card
 from experiments.pipeline.steps import build_steps, commands
 
 torch = pytest.importorskip("torch", reason="the pipeline trains")  # imported before any renderer runs
@@ -42,12 +43,19 @@ TINY = {
     "eval": {"splits": ["heldout"], "models": ["student", "teacher", "sensor"], "args": {"tokens": 24}},
     "ablations": {"base": {"label": "Base", "student_data": ["real", "synthetic"]}, "refine": {"tau": 0.0}},
     "label_quality": {"data": "heldout_sensor"},
+    "card": {"check": "heldout"},
     "report": [{"title": "Rehab ablation", "rows": ["base", "refine", "student"], "check": "ordered",
                 "paper": "Base > +Refine > +Trim+Refine"}],
 }
 MAIN = ["teacher", "rehab", "student", "export", "eval"]
-ABLATION_STEPS = ["student-base", "eval-base", "rehab-tau0", "student-refine", "eval-refine", "quality-tau0.1",
-                  "quality-tau0"]
+ABLATION_STEPS = ["student-base", "export-base", "eval-base", "rehab-tau0", "student-refine", "export-refine",
+                  "eval-refine", "quality-tau0.1", "quality-tau0"]
+
+
+def _write(folder: Path, d: dict) -> Path:
+    path = folder / "cfg.json"
+    path.write_text(json.dumps(d))
+    return path
 
 
 def _tiny(out: Path) -> dict:
@@ -82,7 +90,7 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     assert (out / "tau.png").stat().st_size > 1000
     assert "--tau 0.0" in " ".join(next(s for s in rec["steps"] if s["name"] == "rehab-tau0")["commands"])
     # two training steps teach nothing: every model's eval exists, unscored frames are named
-    ev = next(out.glob("eval-????????????"))
+    ev = next(out.glob("eval-????????????"))  # the pipeline's own eval, not an ablation's
     assert sorted(p.name for p in ev.glob("*.json")) == ["heldout__sensor.json", "heldout__student.json",
                                                          "heldout__teacher.json", "stage.json"]
     for m in ("student", "teacher"):
@@ -92,6 +100,18 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     quality = json.loads(next(out.glob("rehab-*/data/label_quality.json")).read_text())["quality"]
     assert quality["frames"] == 4 - len(json.loads(next(out.glob("rehab-*/data/dataset.json")).read_text())["failed"])
     assert set(quality) == {"frames", "sensor", "rehabilitated"}
+
+    # the model card, shipped; the shipped file reproduces its card's check split
+    card = json.loads(next(out.glob("export-*/card.json")).read_text())
+    assert card["data"]["real"]["frames"] == 4 and card["check"]["gen_data"]["seed"] == 1500000000
+    assert card["onnx"]["bytes"] > 0 and "optigeo pipeline" in card["pipeline"]["command"]
+    shipped = tmp_path / "models"
+    assert main(["pipeline", "--config", str(_write(tmp_path, _tiny(out))), "--ship", str(shipped)]) == 0
+    assert sorted(p.name for p in shipped.iterdir()) == ["README.md", "optigeo-student.card.json",
+                                                       "optigeo-student.onnx"]
+    if card["check"]["summary"]:  # two training steps may leave every frame unscored
+        assert verify_card(shipped / "optigeo-student.card.json", shipped / "optigeo-student.onnx",
+                           tmp_path / "verify", run_inline) == []
 
     calls = []
     again = run_pipeline(parse_config(_tiny(out)), runner=lambda argv, log: calls.append(argv) or 0,
@@ -104,7 +124,8 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     cfg = parse_config(changed)
     todo = [s.name for s in build_steps(cfg, out.resolve()) if s.done() is None]
     # (the ablation students share its training settings)
-    assert todo == ["student", "export", "eval", "student-base", "eval-base", "student-refine", "eval-refine"]
+    assert todo == ["student", "export", "eval", "student-base", "export-base", "eval-base", "student-refine",
+                    "export-refine", "eval-refine"]
 
 
 def test_child_runner_runs_a_command_and_logs_it(tmp_path):
@@ -182,9 +203,28 @@ def test_check_training_runs_one_ddp_step_per_stage(tmp_path, capsys):
     path.write_text(json.dumps(d))
     out = tmp_path / "check"
     assert main(["pipeline", "--config", str(path), "--check-training", str(out), "--check-procs", "2"]) == 0
-    res = json.loads((out / "check.json").read_text())
+    res = json.loads((out / "check-teacher-student.json").read_text())
     assert [(s["stage"], s["ranks"], s["exit"]) for s in res["stages"]] == [("teacher", 2, 0), ("student", 2, 0)]
     assert all(s["loss"] is not None for s in res["stages"]) and (out / "student" / "last.pt").is_file()
     assert "torch.distributed.run" in (out / "check.log").read_text()
     assert not (tmp_path / "never").exists()  # the config's own outputs are untouched
     assert "student: optigeo-ti8, 2 rank(s) (config: 2)" in capsys.readouterr().out
+
+
+def test_verify_card_reproduces_and_catches_a_changed_metric(tmp_path, ramp_onnx):
+    """verify_card regenerates the check split and re-evaluates the file: the card it was made
+    from passes; a card whose metric was edited fails naming the metric."""
+    onnx = ramp_onnx(tmp_path / "m.onnx", "metric")
+    gen = {**GEN, "frames": 2, "label": "truth", "seed": 1500000000}
+    assert run_inline(["gen-data", "--out", str(tmp_path / "d"), *flag_args(gen)], tmp_path / "log") == 0
+    assert run_inline(["eval", "--model", str(onnx), "--data", str(tmp_path / "d"), "--json",
+                       str(tmp_path / "e.json")], tmp_path / "log") == 0
+    summary = json.loads((tmp_path / "e.json").read_text())["summary"]
+    assert summary["all"]["frames"] == 2
+    card = tmp_path / "card.json"
+    card.write_text(json.dumps({"check": {"gen_data": gen, "eval_args": {}, "summary": summary}}))
+    assert verify_card(card, onnx, tmp_path / "v1", run_inline) == []
+    summary["all"]["abs_rel"] += 0.01
+    card.write_text(json.dumps({"check": {"gen_data": gen, "eval_args": {}, "summary": summary}}))
+    bad = verify_card(card, onnx, tmp_path / "v2", run_inline)
+    assert len(bad) == 1 and bad[0].startswith("all.abs_rel: card")

@@ -357,39 +357,10 @@ def test_planners_imports_no_sim_stack():
             assert f"import {mod}" not in text and f"from {mod}" not in text, f.name
 
 
-def _ramp_onnx(path, output: str):
-    """A tiny exported 'model' whose point map is a fixed depth ramp (1-2.3 units)."""
-    torch = pytest.importorskip("torch", reason="exporting a test ONNX model needs torch")
-    from optigeo.export import ExportConfig, export_onnx
-    from optigeo.geometry import depth_to_points
-    from optigeo.augment import size_for_tokens
-
-    class _Cfg:
-        name, patch_size = "ramp", 8
-
-    _Cfg.output = output
-    hin, win = size_for_tokens(96, 1.5, 8)
-    kin = np.array([[win * 0.8, 0, win / 2], [0, win * 0.8, hin / 2], [0, 0, 1.0]])
-    ramp = (1.0 + np.linspace(0, 1, hin)[:, None] + 0.3 * np.linspace(0, 1, win)[None, :])
-    pts = torch.tensor(depth_to_points(ramp, kin), dtype=torch.float32)[None]
-
-    class RampNet(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            self.config = _Cfg()
-            self.register_buffer("pts", pts)
-
-        def forward(self, image):
-            return self.pts + image.mean() * 0, torch.full((1, hin, win), 9.0) + image.mean() * 0
-
-    export_onnx(RampNet(), path, ExportConfig(tokens=96, aspect=1.5))
-    return path
-
-
-def test_student_onnx_source_aligns_to_sensor(tmp_path):
+def test_student_onnx_source_aligns_to_sensor(tmp_path, ramp_onnx):
     from optigeo.runtime import OnnxDepthModel
 
-    path = _ramp_onnx(tmp_path / "ramp.onnx", "affine")
+    path = ramp_onnx(tmp_path / "ramp.onnx", "affine")
     rgb = np.full((H, W, 3), 128, np.uint8)
     pred = OnnxDepthModel(path).infer(rgb, K).depth.astype(np.float64)
     sensor = (2.0 * pred + 0.5).astype(np.float32)
@@ -400,10 +371,10 @@ def test_student_onnx_source_aligns_to_sensor(tmp_path):
     assert np.allclose(out[:, 15:], sensor[:, 15:], rtol=1e-3)
 
 
-def test_student_onnx_metric_model_is_used_as_is(tmp_path):
+def test_student_onnx_metric_model_is_used_as_is(tmp_path, ramp_onnx):
     from optigeo.runtime import OnnxDepthModel
 
-    path = _ramp_onnx(tmp_path / "ramp_metric.onnx", "metric")
+    path = ramp_onnx(tmp_path / "ramp_metric.onnx", "metric")
     rgb = np.full((H, W, 3), 128, np.uint8)
     pred = OnnxDepthModel(path).infer(rgb, K).depth
     sensor = np.full((H, W), 7.0, np.float32)  # a sensor that disagrees everywhere: not used
@@ -412,3 +383,20 @@ def test_student_onnx_metric_model_is_used_as_is(tmp_path):
     assert src.output == "metric" and src.scale_shift is None
     np.testing.assert_array_equal(out, pred)
     assert out.max() < 3.0  # the model's metres, not pulled towards the sensor's 7 m
+
+
+def test_student_aligned_fits_even_a_metric_model_to_the_sensor(tmp_path, ramp_onnx):
+    """student-aligned:M.onnx: the sensor-anchored trimmed scale-shift of an affine student,
+    applied to a metric one (the study's `student-aligned` row)."""
+    from optigeo.runtime import OnnxDepthModel
+
+    path = ramp_onnx(tmp_path / "ramp_metric.onnx", "metric")
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    pred = OnnxDepthModel(path).infer(rgb, K).depth.astype(np.float64)
+    sensor = (2.0 * pred + 0.5).astype(np.float32)  # the same scene in other units
+    src = make_depth_source(f"student-aligned:{path}")
+    out = src(Obs(rgb, sensor, None, K))
+    assert src.output == "metric" and src.scale_shift is not None
+    np.testing.assert_allclose(out, sensor, rtol=1e-4)
+    with pytest.raises(ValueError, match="student runs as ONNX"):
+        make_depth_source("student-aligned:model.pt")

@@ -304,3 +304,6 @@ def test_compare_finds_every_changed_trial(tmp_path, capsys):
     assert compare([str(changed), str(shipped)]) == 1
     out = capsys.readouterr().out
     assert "177 identical, 4 differ" in out and "outcome" in out and ": path" in out and "not in" in out
+    first = tmp_path / "first.jsonl"
+    first.write_text(shipped.read_text().splitlines()[0] + "\n")
+    assert compare([str(first), str(shipped)]) == 1 and compare([str(first), str(shipped), "--subset"]) == 0

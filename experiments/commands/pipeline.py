@@ -17,6 +17,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "DDP ranks) on a tiny generated dataset in OUT; nothing else runs")
     parser.add_argument("--check-procs", type=int, default=2, metavar="N",
                         help="with --check-training: at most N ranks per step (default 2)")
+    parser.add_argument("--check-stages", default="teacher,student",
+                        help="with --check-training: the stages to check (default teacher,student)")
+    parser.add_argument("--ship", metavar="DIR", default=None,
+                        help="after the run, copy the student ONNX and its model card into DIR "
+                             "(models/: optigeo-student.onnx, optigeo-student.card.json, README.md)")
     parser.add_argument("--inline", action="store_true",
                         help="run every command in this process (no interpreter start-up per command)")
 
@@ -49,11 +54,12 @@ def run(args: argparse.Namespace) -> int:
     if args.check_training is not None:
         from experiments.pipeline.check import check_training
 
-        result = check_training(cfg, args.check_training, run_child, args.check_procs)
+        result = check_training(cfg, args.check_training, run_child, args.check_procs,
+                                stages=tuple(x for x in args.check_stages.split(",") if x))
         for s in result["stages"]:
             print(f"{s['stage']}: {s['model']}, {s['ranks']} rank(s) (config: {s['config_ranks']}), one step in "
                   f"{s['wall_s']} s, loss {s['loss']}")
-        print(f"peak RSS of a rank: {result['peak_rss_gib']} GiB; {Path(args.check_training) / 'check.json'}")
+        print(f"peak RSS of a rank: {result['peak_rss_gib']} GiB; written to {args.check_training}")
         return 0
     if args.dry_run:
         for step in build_steps(cfg, Path(cfg.out).resolve()):
@@ -68,4 +74,10 @@ def run(args: argparse.Namespace) -> int:
     ran = [s["name"] for s in result["steps"] if s["status"] == "ran"]
     print(f"pipeline {cfg.name}: {len(ran)} steps ran ({', '.join(ran) or 'none'}), "
           f"{len(result['steps']) - len(ran)} cached, {result['wall_s']} s; report: {Path(cfg.out) / 'report.md'}")
+    if args.ship is not None:
+        from experiments.pipeline.card import ship
+
+        export = next(s for s in build_steps(cfg, Path(cfg.out).resolve()) if s.name == "export")
+        for path in ship(export.folder, args.ship):
+            print(f"shipped {path}")
     return 0

@@ -5,7 +5,8 @@ each on a tiny generated dataset, without generating the config's data.
 It is how a paper-scale config (ViT-H+ teacher, ViT-S student, torchrun DDP) meant for
 a GPU cluster is checked on a small machine: the models are built at full size, the
 steps run at the config's token budget with one sample per rank. `--check-procs` caps
-the ranks (memory: a ViT-H+ rank with AdamW holds ~14 GB).
+the ranks (memory: a ViT-H+ rank with AdamW holds ~14 GB) and `--check-stages` picks
+the stages, so a small machine can check the teacher on one rank and the student on two.
 """
 
 from __future__ import annotations
@@ -27,16 +28,21 @@ TINY_DATA = ["gen-data", "--frames", "2", "--views-per-world", "2", "--worlds", 
 Runner = Callable[[list[str], Path], int]
 
 
+STAGES = ("teacher", "student")
+
+
 def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: int = 2,
-                   say: Callable[[str], None] = print) -> dict:
-    """Run one step of the teacher and of the student of `cfg` in `out`; return (and write
-    `check.json`) each stage's command, ranks, wall time and exit code.
+                   say: Callable[[str], None] = print, stages: tuple[str, ...] = STAGES) -> dict:
+    """Run one step of each of `stages` (the teacher, the student) of `cfg` in `out`; return
+    (and write `check-<stages>.json`) each stage's command, ranks, wall time and exit code.
 
     Raises:
         ValueError: `out` is not this command's, or a step failed (its log is named).
     """
     if procs < 1:
         raise ValueError(f"--check-procs={procs}: expected >= 1")
+    if not stages or set(stages) - set(STAGES):
+        raise ValueError(f"--check-stages={','.join(stages)}: expected some of {','.join(STAGES)}")
     out = claim_output_dir(out, COMMAND, resume=True)
     create_output_dir(out, COMMAND)
     data = out / "data"
@@ -45,7 +51,7 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
         if runner([*TINY_DATA[:1], "--out", str(data), *TINY_DATA[1:]], log) != 0:
             raise ValueError(f"tiny dataset: gen-data failed; see {log}")
     stages = []
-    for name, spec in (("teacher", cfg.teacher), ("student", cfg.student)):
+    for name, spec in ((n, s) for n, s in (("teacher", cfg.teacher), ("student", cfg.student)) if n in stages):
         ranks = min(cfg.nproc_per_node, procs)
         train = {**spec.train, "data": [str(data)], "data_weights": None, "out": str(out / name), "steps": 1,
                  "batch_size": 1, "num_workers": 0, "threads": 1, "ckpt_every": 1, "log_every": 1, "device": "cpu"}
@@ -64,7 +70,7 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
     # ru_maxrss of the children: the largest rank's peak, in KiB on Linux
     result = {"config": cfg.name, "stages": stages,
               "peak_rss_gib": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20, 2)}
-    atomic_write_json(out / "check.json", result)
+    atomic_write_json(out / f"check-{'-'.join(stages)}.json", result)
     return result
 
 

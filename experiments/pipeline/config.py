@@ -10,6 +10,7 @@
                  "external": {"<name>": "<dataset folder>"}},
      "ablations": {"<name>": {"label": "...", "tau": 0.0, "student_data": [...], "data_weights": [...]}},
      "label_quality": {"data": "<name>"},
+     "card": {"check": "<eval split>"},
      "report": [{"title": "...", "rows": ["base", "student", ...], "check": "ordered" | "best:<row>" | "none",
                  "paper": "the paper's direction of effect"}]}
 
@@ -22,7 +23,8 @@ only to score the labels (never trained on). `eval.external` (optional): dataset
 outside the pipeline (e.g. the real D435 frames in data/) evaluated like the splits. `report` (optional): the ablation tables
 of report.md, rows named by ablation (or "student", the pipeline's own), listed worst
 first when `check` is "ordered" (the report says whether transparent AbsRel falls
-along them on each split).
+along them on each split). `card` (optional): `check` names a small eval split whose
+gen-data arguments and student metrics the model card records, for a test to regenerate.
 
 `nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
 --nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
@@ -35,16 +37,17 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+from optigeo.atomic import read_json_object
 
 DATA_COMMANDS = {"gen-data": "experiments.commands.gen_data", "gen-targeted": "experiments.commands.gen_targeted"}
 EVAL_MODELS = ("student", "student-metric", "teacher", "sensor")  # student-metric: the student, not aligned
 REHAB_NAME = "rehab"  # the student's name for the rehabilitated dataset
 SECTIONS = ("name", "out", "threads", "data", "teacher", "rehab", "student", "export", "eval")
-OPTIONAL = ("threads", "nproc_per_node", "ablations", "label_quality", "report")
+OPTIONAL = ("threads", "nproc_per_node", "ablations", "label_quality", "report", "card")
 REPORT_FIELDS = ("title", "rows", "check", "paper")
 ABLATION_FIELDS = ("label", "tau", "student_data", "data_weights")
 MAIN_STUDENT = "student"  # the ablation tables' name for the pipeline's own student
@@ -165,6 +168,8 @@ class PipelineConfig:
     ablations: tuple[Ablation, ...] = ()
     label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
     report: tuple[dict, ...] = ()
+    card: dict = field(default_factory=dict)
+    path: str = ""  # the file it was read from (the command in the model card)
     source: dict = field(default_factory=dict)  # the JSON as read, recorded in the outputs
 
     def taus(self) -> list[float]:
@@ -235,10 +240,13 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
         raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality) and also trained on; "
                          "held-out splits must stay held out")
     tables = _report(d.get("report", []), f"{where}.report", {MAIN_STUDENT, *(a.name for a in ablations)})
+    card = d.get("card", {})
+    if not isinstance(card, dict) or set(card) - {"check"} or card.get("check", splits[0]) not in splits:
+        raise ValueError(f"{where}.card: expected {{\"check\": one of eval.splits {splits}}}")
     return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
                           {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
                            **({"external": dict(external)} if external else {})},
-                          threads, procs, ablations, quality, tables, d)
+                          threads, procs, ablations, quality, tables, dict(card), source=d)
 
 
 def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:
@@ -259,11 +267,5 @@ def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:
 
 
 def load_config(path: str | os.PathLike) -> PipelineConfig:
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"--config {str(p)!r}: no such file")
-    try:
-        d = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{p}: invalid JSON ({exc})") from None
-    return parse_config(d, where=str(p))
+    d = read_json_object(path, "pipeline config")
+    return replace(parse_config(d, where=str(path)), path=str(path))

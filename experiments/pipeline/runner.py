@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Callable
 
 from experiments.io import MARKER, claim_output_dir, clean_partial, create_output_dir
+from experiments.pipeline.card import write_card
 from experiments.pipeline.config import PipelineConfig
 from experiments.pipeline.report import TAU_PLOT, report
 from experiments.pipeline.steps import DONE_FILE, TRAIN_CONFIG, Step, build_steps, commands
@@ -87,6 +88,8 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
         records.append({**_run_step(step, runner, git, say), "status": "ran"})
     result = {"name": cfg.name, "config": cfg.source, "git": git, "wall_s": round(time.perf_counter() - t0, 1),
               "steps": records}
+    write_card(cfg, {s.name: s for s in steps}, {r["name"]: r for r in records},
+               f"optigeo pipeline --config {cfg.path}" if cfg.path else f"optigeo pipeline (config {cfg.name})")
     atomic_write_json(out / "pipeline.json", result)
     atomic_write_bytes(out / "report.md", report(result, {s.name: s for s in steps}, cfg, out).encode())
     return result

@@ -97,10 +97,14 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
 
     rehab_step("rehab", cfg.rehab["data"], None)
     student = train_step("student", cfg.student)
-    export = add(Step("export", "export", {"args": cfg.export}, ["student"]))
-    onnx = str(export.folder / "student.onnx")
-    export.argv = [["export", str(student.folder / RUN_DIR / "last.pt"), "--out", onnx, "--force",
-                    *flag_args(cfg.export)]]
+    def export_step(name: str, trained: Step) -> str:
+        step = add(Step(name, "export", {"args": cfg.export}, [trained.name]))
+        onnx = str(step.folder / "student.onnx")
+        step.argv = [["export", str(trained.folder / RUN_DIR / "last.pt"), "--out", onnx, "--force",
+                      *flag_args(cfg.export)]]
+        return onnx
+
+    onnx = export_step("export", student)
     models = {"student": onnx, "student-metric": onnx, "teacher": teacher_ckpt, "sensor": "sensor"}
 
     folders = {**{s: dataset_folder(s) for s in cfg.eval["splits"]},
@@ -126,9 +130,10 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         rehab_name = "rehab" if a.tau is None else f"rehab-tau{a.tau:g}"
         if rehab_name not in steps:
             rehab_step(rehab_name, cfg.rehab["data"], a.tau)
-        st = train_step(f"student-{a.name}", a.student, rehab_name)
-        eval_step(f"eval-{a.name}", {"student": str(st.folder / RUN_DIR / "last.pt")}, [st.name],
-                  {"student": own_tokens(a.student)})
+        # exported and evaluated as the pipeline's student is (and ready for the study)
+        train_step(f"student-{a.name}", a.student, rehab_name)
+        eval_step(f"eval-{a.name}", {"student": export_step(f"export-{a.name}", steps[f"student-{a.name}"])},
+                  [f"export-{a.name}"], {})
     if cfg.label_quality is not None:
         for tau in cfg.taus():
             rehab_step(f"quality-tau{tau:g}", cfg.label_quality, tau)

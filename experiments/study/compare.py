@@ -1,9 +1,11 @@
-"""Compare two studies trial by trial: `python -m experiments.study.compare NEW.jsonl REF.jsonl`.
+"""Compare two studies trial by trial:
+`python -m experiments.study.compare NEW.jsonl REF.jsonl [--subset]`.
 
 Every field of a trial row counts except how it was run (`wall_s`, `git`); rows of
 format 1 are upgraded first (a give-up filed as a timeout is `gave_up`, whose detail
 string then differs by design). This is the check that a refactor reproduces a shipped
-study: exit 0 when NEW and REF hold the same trials, each identical.
+study: exit 0 when NEW and REF hold the same trials, each identical (with `--subset`:
+when every trial of NEW is in REF and identical, e.g. a shorter rerun of a long study).
 """
 
 from __future__ import annotations
@@ -29,10 +31,11 @@ def _rows(path: str | Path) -> dict[tuple, dict]:
     return rows
 
 
-def compare_trials(new: str | Path, ref: str | Path) -> tuple[int, list[str]]:
-    """(identical trials, one line per trial that differs, or is in only one of the two)."""
+def compare_trials(new: str | Path, ref: str | Path, subset: bool = False) -> tuple[int, list[str]]:
+    """(identical trials, one line per trial that differs, or is in only one of the two;
+    with `subset`, trials of `ref` missing from `new` are fine)."""
     ref_rows, new_rows, same = _rows(ref), _rows(new), 0
-    diffs = [f"{key}: not in {new}" for key in ref_rows if key not in new_rows]
+    diffs = [] if subset else [f"{key}: not in {new}" for key in ref_rows if key not in new_rows]
     for key, row in new_rows.items():
         old = ref_rows.get(key)
         if old is None:
@@ -50,10 +53,12 @@ def compare_trials(new: str | Path, ref: str | Path) -> tuple[int, list[str]]:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 2:
-        print(__doc__.splitlines()[0], file=sys.stderr)
+    subset = "--subset" in argv
+    files = [a for a in argv if a != "--subset"]
+    if len(files) != 2:
+        print(" ".join(__doc__.splitlines()[:2]), file=sys.stderr)
         return 2
-    same, diffs = compare_trials(*argv)
+    same, diffs = compare_trials(*files, subset=subset)
     for d in diffs:
         print("DIFF", d)
     print(f"{same} identical, {len(diffs)} differ (every field but {', '.join(IGNORED)})")
