@@ -112,6 +112,7 @@ class OnnxDepthModel:
         except Exception as exc:  # onnxruntime raises its own exception types
             raise ValueError(f"{self.path}: onnxruntime cannot load it ({str(exc).splitlines()[0]})") from None
         self.height, self.width = self._validate()
+        self._rays, self._rays_key = None, None  # unit rays of the last (frame size, K), see _points
         meta = self.session.get_modelmeta().custom_metadata_map
         self.metadata = dict(meta)
         self.output_type = meta.get("output_type", "affine")
@@ -141,7 +142,7 @@ class OnnxDepthModel:
         """depth_to_points in float32 with the unit rays of (size, K) kept between frames (a
         camera's K rarely changes; back-projecting at full size cost more than the network)."""
         key = (depth.shape, K.tobytes())
-        if getattr(self, "_rays_key", None) != key:
+        if self._rays_key != key:
             self._rays = depth_to_points(np.ones(depth.shape), K).astype(np.float32)
             self._rays_key = key
         valid = np.isfinite(depth) & (depth > 0)

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 
 from experiments.pipeline.config import PipelineConfig, flag_args
-from experiments.pipeline.report import DEPTH_COLUMNS, eval_names
+from experiments.pipeline.report import DEPTH_COLUMNS, depth_cells, eval_names, read_json, read_losses
 from experiments.pipeline.steps import DATA_DIR, RUN_DIR, Step
 from optigeo.atomic import atomic_write_bytes, atomic_write_json, file_sha256
 
@@ -26,13 +26,8 @@ SHIPPED = {ONNX: "optigeo-student.onnx", CARD_JSON: "optigeo-student.card.json",
 CARD_MODELS = ("student", "student-metric", "sensor")
 
 
-def _read(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def _training(step: Step, record: dict | None) -> dict:
-    losses = (step.folder / RUN_DIR / "losses.jsonl")
-    rows = [json.loads(x) for x in losses.read_text().splitlines() if x.strip()] if losses.is_file() else []
+    rows = read_losses(step.folder / RUN_DIR / "losses.jsonl")
     tail = rows[-10:]
     return {"config": step.train, "wall_s": None if record is None else record["wall_s"],
             "steps": rows[-1]["step"] if rows else 0,
@@ -43,12 +38,12 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
     """The card's content from the steps' outputs (see the module docstring)."""
     data = {}
     for name, spec in cfg.data.items():
-        info = _read(steps[f"data-{name}"].folder / DATA_DIR / "dataset.json") or {}
+        info = read_json(steps[f"data-{name}"].folder / DATA_DIR / "dataset.json") or {}
         data[name] = {"command": spec["command"], "args": spec.get("args", {}), "frames": info.get("frames"),
                       "wall_s": records.get(f"data-{name}", {}).get("wall_s")}
-    rehab = _read(steps["rehab"].folder / DATA_DIR / "dataset.json") or {}
+    rehab = read_json(steps["rehab"].folder / DATA_DIR / "dataset.json") or {}
     ev = steps["eval"]
-    metrics = {s: {m: (_read(ev.folder / f"{s}__{m}.json") or {}).get("summary")
+    metrics = {s: {m: (read_json(ev.folder / f"{s}__{m}.json") or {}).get("summary")
                    for m in CARD_MODELS if m in ev.params["models"]} for s in eval_names(ev.params)}
     onnx = steps["export"].folder / ONNX
     check = cfg.card.get("check")
@@ -74,9 +69,8 @@ def _table(summary: dict | None) -> list[str]:
     lines = ["| region | frames | coverage | " + " | ".join(c for _, c, _ in DEPTH_COLUMNS) + " |",
              "|---|---:|---:|" + "---:|" * len(DEPTH_COLUMNS)]
     for region, row in summary.items():
-        cells = ["-" if row.get(k) is None else format(row[k] * (1000 if k == "mae" else 1), f)
-                 for k, _, f in DEPTH_COLUMNS]
-        lines.append(f"| {region} | {row.get('frames', 0)} | {row.get('coverage', 0):.3f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {region} | {row.get('frames', 0)} | {row.get('coverage', 0):.3f} | "
+                     + " | ".join(depth_cells(row)) + " |")
     return lines
 
 

@@ -11,7 +11,6 @@ the stages, so a small machine can check the teacher on one rank and the student
 
 from __future__ import annotations
 
-import json
 import resource
 import shlex
 import time
@@ -20,6 +19,7 @@ from typing import Callable
 
 from experiments.io import claim_output_dir, create_output_dir
 from experiments.pipeline.config import PipelineConfig
+from experiments.pipeline.report import read_losses
 from optigeo.atomic import atomic_write_json
 
 COMMAND = "pipeline-check"
@@ -75,7 +75,5 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
 
 
 def _first_loss(path: Path) -> float | None:
-    if not path.is_file():
-        return None
-    lines = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
-    return lines[0].get("loss") if lines else None
+    rows = read_losses(path)
+    return rows[0].get("loss") if rows else None

@@ -31,8 +31,19 @@ def _fmt(v, spec: str = ".4f") -> str:
     return "-" if v is None else format(v, spec)
 
 
-def _read(path: Path) -> dict | None:
+def read_json(path: Path) -> dict | None:
+    """A step output's JSON, or None while the step has not written it."""
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def read_losses(path: Path) -> list[dict]:
+    """A training run's losses.jsonl rows ([] before its first log line)."""
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
+
+
+def depth_cells(row: dict) -> list[str]:
+    """The DEPTH_COLUMNS cells of one eval summary row (MAE in mm)."""
+    return [_fmt(None if row.get(k) is None else row[k] * (1000 if k == "mae" else 1), f) for k, _, f in DEPTH_COLUMNS]
 
 
 def student_evals(cfg: PipelineConfig, steps: dict[str, Step]) -> dict[str, dict[str, dict]]:
@@ -40,7 +51,7 @@ def student_evals(cfg: PipelineConfig, steps: dict[str, Step]) -> dict[str, dict
     folders = {MAIN_STUDENT: steps["eval"].folder, **{a.name: steps[f"eval-{a.name}"].folder for a in cfg.ablations}}
     out = {}
     for name, folder in folders.items():
-        got = {s: _read(folder / f"{s}__student.json") for s in eval_names(cfg.eval)}
+        got = {s: read_json(folder / f"{s}__student.json") for s in eval_names(cfg.eval)}
         out[name] = {s: r["summary"] for s, r in got.items() if r is not None}
     return out
 
@@ -54,7 +65,7 @@ def _labels(cfg: PipelineConfig) -> dict[str, str]:
 def _quality_rows(title: str, paths: dict[float, Path]) -> list[str]:
     lines = [f"### {title}", "", "| tau | label | region | coverage | AbsRel | d1.05 |", "|---:|---|---|---:|---:|---:|"]
     for tau, path in sorted(paths.items()):
-        q = _read(path)
+        q = read_json(path)
         if q is None or q["quality"] is None:
             continue
         for label in ("sensor", "rehabilitated"):
@@ -106,9 +117,7 @@ def ablation_tables(cfg: PipelineConfig, evals: dict, tables: list[dict]) -> lis
                     row = evals.get(r, {}).get(split, {}).get(region)
                     if row is None:
                         continue
-                    cells = [_fmt(row.get(k) * (1000 if k == "mae" else 1) if row.get(k) is not None else None, f)
-                             for k, _, f in DEPTH_COLUMNS]
-                    lines.append(f"| {labels[r]} | {region} | " + " | ".join(cells) + " |")
+                    lines.append(f"| {labels[r]} | {region} | " + " | ".join(depth_cells(row)) + " |")
             lines.append("")
     return lines
 
@@ -130,7 +139,7 @@ def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path:
         pts = [(t, v) for t, v in pts if v is not None]
         if pts:
             ax.plot(*zip(*pts), marker="o", label=f"student, {split}")
-    q = sorted((t, (_read(p) or {}).get("quality")) for t, p in quality.items())
+    q = sorted((t, (read_json(p) or {}).get("quality")) for t, p in quality.items())
     q = [(t, v["rehabilitated"]["transparent"]["abs_rel"]) for t, v in q if v]
     if q:
         ax.plot(*zip(*q), marker="s", linestyle="--", color="k", label="rehabilitated label (held-out glass)")
@@ -171,7 +180,7 @@ def _eval_table(ev: Step) -> list[str]:
     notes: list[str] = []
     for s in eval_names(ev.params):
         for m in ev.params["models"]:
-            res = _read(ev.folder / f"{s}__{m}.json")
+            res = read_json(ev.folder / f"{s}__{m}.json")
             if res is None:
                 continue
             errors = [f["error"] for f in res["frames"].values() if "error" in f]

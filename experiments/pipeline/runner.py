@@ -88,8 +88,9 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
         records.append({**_run_step(step, runner, git, say), "status": "ran"})
     result = {"name": cfg.name, "config": cfg.source, "git": git, "wall_s": round(time.perf_counter() - t0, 1),
               "steps": records}
-    write_card(cfg, {s.name: s for s in steps}, {r["name"]: r for r in records},
+    by_name = {s.name: s for s in steps}
+    write_card(cfg, by_name, {r["name"]: r for r in records},
                f"optigeo pipeline --config {cfg.path}" if cfg.path else f"optigeo pipeline (config {cfg.name})")
     atomic_write_json(out / "pipeline.json", result)
-    atomic_write_bytes(out / "report.md", report(result, {s.name: s for s in steps}, cfg, out).encode())
+    atomic_write_bytes(out / "report.md", report(result, by_name, cfg, out).encode())
     return result

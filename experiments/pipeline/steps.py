@@ -97,6 +97,7 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
 
     rehab_step("rehab", cfg.rehab["data"], None)
     student = train_step("student", cfg.student)
+
     def export_step(name: str, trained: Step) -> str:
         step = add(Step(name, "export", {"args": cfg.export}, [trained.name]))
         onnx = str(step.folder / "student.onnx")
