@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 gym = pytest.importorskip("gymnasium", reason="the rl extra is not installed (pip install -e '.[rl]')")
-import experiments.gym  # noqa: E402  (registers the ids)
+import experiments.gym  # noqa: E402, F401  (registers the ids)
 from experiments.gym import ENV_IDS, GlassNavEnv, make_env  # noqa: E402
 from experiments.gym.observation import egocentric_costmap, goal_vector  # noqa: E402
 from experiments.gym.reward import Potential, geodesic_field  # noqa: E402

@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import copy
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -144,6 +148,73 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path):
     (teacher.folder / "run").mkdir(parents=True)
     (teacher.folder / "run" / "last.pt").write_bytes(b"checkpoint")  # killed after a checkpoint
     assert commands(teacher)[0][-1] == "--resume"
+
+
+def test_killed_pipeline_stops_its_training_and_the_rerun_resumes_it(tmp_path):
+    """SIGTERM to a running pipeline also stops the training it runs; the step it was in is
+    then rerun with --resume and continues from the last checkpoint, not from step 1."""
+    d = _tiny(tmp_path / "p")
+    d["teacher"] = {"data": ["synthetic"], "train": {**TRAIN, "steps": 60}}
+    path = _write(tmp_path, d)
+    teacher = next(s for s in build_steps(parse_config(d), (tmp_path / "p").resolve()) if s.name == "teacher")
+    losses = teacher.folder / "run" / "losses.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "pipeline", "--config", str(path),
+                             "--only", "data-synthetic,teacher"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not (losses.is_file() and len(losses.read_text().splitlines()) >= 3) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    n = len(losses.read_text().splitlines())
+    time.sleep(3)
+    assert 3 <= len(losses.read_text().splitlines()) == n < 60, "the training went on after the pipeline was killed"
+    assert not (teacher.folder / "stage.json").exists()
+    argv = commands(teacher)[0]
+    assert argv[-1] == "--resume"
+    assert run_child(argv, tmp_path / "resume.log") == 0
+    steps = [json.loads(x)["step"] for x in losses.read_text().splitlines()]
+    assert steps == list(range(1, 61))  # continued from the checkpoint, each step logged once
+
+
+@pytest.mark.parametrize("only,match", [
+    ("nope", "no step named nope"),
+    ("student-base", "needs data-real, data-synthetic"),
+    ("student", "needs rehab"),
+    ("", "expected step names"),
+])
+def test_only_refuses_unknown_steps_and_missing_inputs_before_anything(tmp_path, capsys, only, match):
+    path = _write(tmp_path, _tiny(tmp_path / "p"))
+    assert main(["pipeline", "--config", str(path), "--only", only]) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
+
+
+def test_a_step_another_process_runs_is_waited_for(tmp_path):
+    """The step lock: a second pipeline process blocks on a running step, then finds it done."""
+    import fcntl
+    import threading
+
+    from experiments.pipeline.runner import LOCK_FILE
+
+    from experiments.io import create_output_dir
+
+    cfg = parse_config(_tiny(tmp_path / "p"))
+    create_output_dir((tmp_path / "p").resolve(), "pipeline")  # as the first process made it
+    first = build_steps(cfg, (tmp_path / "p").resolve())[0]
+    first.folder.mkdir(parents=True)
+    said, ran = [], []
+    with open(first.folder / LOCK_FILE, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        t = threading.Thread(target=run_pipeline, args=(cfg,), daemon=True,
+                             kwargs={"runner": lambda argv, log: ran.append(argv) or 0, "say": said.append,
+                                     "only": {first.name}})
+        t.start()
+        time.sleep(1.0)
+        assert ran == [] and said == [f"step {first.name}: another pipeline process is running it; waiting"]
+        (first.folder / "stage.json").write_text(json.dumps({"key": first.key, "name": first.name}))
+    t.join(timeout=30)
+    assert ran == [] and said[-1] == f"step {first.name}: cached ({first.folder.name})"
 
 
 @pytest.mark.parametrize("edit,match", [

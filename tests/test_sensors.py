@@ -14,6 +14,7 @@ import pytest
 from sim.sensors import (DROPOUT, LEAK, MIRROR_VIRTUAL, PRESETS, SURFACE, DepthSensor, SensorConfig,
                          sensor_config)
 from sim.camera import intrinsics
+from sim.frame import Frame
 from sim.sensors.fields import (depth_edges, fresnel_reflectance, glass_edge_distance, incidence_cos, normal_cdf,
                                 normal_f32, smooth_normal)
 from sim.sensors.synthetic import make_frame, plane_frame, region_frame, tabletop_glass_frame
@@ -292,7 +293,7 @@ def test_edge_fading_also_weakens_the_window_blend():
     assert np.allclose(faded[rim], blended(6.0 * (1.3 / 2.6) ** 2), rtol=0.01)  # kappa 6 -> 1.5
 
 
-def _tilted_plane(angle_deg: float, width: int = 424, height: int = 240) -> "Frame":
+def _tilted_plane(angle_deg: float, width: int = 424, height: int = 240) -> Frame:
     """A plane through (0, 0, 2 m) whose normal leans angle_deg away from the optical axis (about x)."""
     K = intrinsics(width, height, 58.0)
     a = np.radians(angle_deg)
@@ -432,7 +433,7 @@ def test_study_scene_acceptance_seeds_0_to_9():
 
 def test_tabletop_calibration_in_real_range():
     """Simulated d435 on every view of 3 tabletop_glassware worlds vs the 4 real ClearGrasp frames."""
-    from experiments.calibration.real import REAL_DIR, compare, format_table, real_stats, sim_stats
+    from experiments.calibration.real import compare, format_table, real_stats, sim_stats
     from experiments.commands.calibrate_real import world_frames
 
     frames = world_frames(3, 0)

@@ -16,7 +16,7 @@ from experiments.cli import main
 from experiments.stress.grid import nav_keys, parse_params, parse_values, sensor_fields
 from experiments.stress.plot import pooled
 from experiments.stress.sources import parse_sources
-from experiments.stress.sweep import SweepConfig, run_sweep, validate
+from experiments.stress.sweep import SweepConfig, validate
 from experiments.study.runner import read_log, run_study
 from experiments.study.stats import wilson_interval
 from experiments.study.trial import OUTCOMES

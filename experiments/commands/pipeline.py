@@ -22,6 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ship", metavar="DIR", default=None,
                         help="after the run, copy the student ONNX and its model card into DIR "
                              "(models/: optigeo-student.onnx, optigeo-student.card.json, README.md)")
+    parser.add_argument("--only", metavar="STEPS", default=None,
+                        help="comma list of step names (see --dry-run) to run, e.g. one ablation's "
+                             "student-base,export-base,eval-base in a second process beside the main run; "
+                             "their inputs must be done. The run without --only writes the report")
     parser.add_argument("--inline", action="store_true",
                         help="run every command in this process (no interpreter start-up per command)")
 
@@ -43,7 +47,15 @@ def run_inline(argv: list[str], log) -> int:
             return int(exc.code or 0)
 
 
+def _stop_on_sigterm(signum, frame) -> None:
+    # An exception in the waiting parent makes subprocess.run kill the running command, so
+    # `kill PID` of a pipeline does not leave its training running on (its checkpoints are
+    # atomic: a rerun resumes).
+    raise SystemExit(128 + signum)
+
+
 def run(args: argparse.Namespace) -> int:
+    import signal
     from pathlib import Path
 
     from experiments.pipeline.config import load_config
@@ -51,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from experiments.pipeline.steps import build_steps, commands
 
     cfg = load_config(args.config)
+    signal.signal(signal.SIGTERM, _stop_on_sigterm)
     if args.check_training is not None:
         from experiments.pipeline.check import check_training
 
@@ -70,10 +83,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.inline:
         import torch  # noqa: F401  (before any renderer: see run_inline)
-    result = run_pipeline(cfg, runner=run_inline if args.inline else run_child)
+    only = None if args.only is None else {x.strip() for x in args.only.split(",") if x.strip()}
+    if only is not None and (not only or args.ship is not None):
+        raise ValueError("--only: expected step names (see --dry-run), and not with --ship")
+    result = run_pipeline(cfg, runner=run_inline if args.inline else run_child, only=only)
     ran = [s["name"] for s in result["steps"] if s["status"] == "ran"]
     print(f"pipeline {cfg.name}: {len(ran)} steps ran ({', '.join(ran) or 'none'}), "
-          f"{len(result['steps']) - len(ran)} cached, {result['wall_s']} s; report: {Path(cfg.out) / 'report.md'}")
+          f"{len(result['steps']) - len(ran)} cached, {result['wall_s']} s"
+          + ("" if only is not None else f"; report: {Path(cfg.out) / 'report.md'}"))
     if args.ship is not None:
         from experiments.pipeline.card import ship
 

@@ -50,7 +50,7 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
     if not (data / "index.txt").is_file():
         if runner([*TINY_DATA[:1], "--out", str(data), *TINY_DATA[1:]], log) != 0:
             raise ValueError(f"tiny dataset: gen-data failed; see {log}")
-    stages = []
+    done = []
     for name, spec in ((n, s) for n, s in (("teacher", cfg.teacher), ("student", cfg.student)) if n in stages):
         ranks = min(cfg.nproc_per_node, procs)
         train = {**spec.train, "data": [str(data)], "data_weights": None, "out": str(out / name), "steps": 1,
@@ -58,17 +58,17 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
         path = out / f"{name}_config.json"
         atomic_write_json(path, train)
         argv = ["train", "--config", str(path), "--force", "--nproc-per-node", str(ranks)]
-        say(f"{name}: {spec.train['model']} on {ranks} rank(s): optigeo {shlex.join(argv)}")
+        say(f"{name}: {spec.train['model']}, {ranks} rank(s) (config: {cfg.nproc_per_node}): optigeo {shlex.join(argv)}")
         t0 = time.perf_counter()
         code = runner(argv, log)
-        stages.append({"stage": name, "model": spec.train["model"], "ranks": ranks,
+        done.append({"stage": name, "model": spec.train["model"], "ranks": ranks,
                        "config_ranks": cfg.nproc_per_node, "command": f"optigeo {shlex.join(argv)}",
                        "wall_s": round(time.perf_counter() - t0, 1), "exit": code,
                        "loss": _first_loss(out / name / "losses.jsonl")})
         if code != 0:
             raise ValueError(f"{name}: one training step failed (exit {code}); see {log}")
     # ru_maxrss of the children: the largest rank's peak, in KiB on Linux
-    result = {"config": cfg.name, "stages": stages,
+    result = {"config": cfg.name, "stages": done,
               "peak_rss_gib": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20, 2)}
     atomic_write_json(out / f"check-{'-'.join(stages)}.json", result)
     return result

@@ -10,6 +10,8 @@ Each step's output of its commands goes to `<step folder>/step.log`.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import shlex
 import subprocess
@@ -28,6 +30,7 @@ from optigeo.atomic import atomic_write_bytes, atomic_write_json
 
 COMMAND = "pipeline"
 LOG_FILE = "step.log"
+LOCK_FILE = ".step.lock"
 Runner = Callable[[list[str], Path], int]  # (argv after `optigeo`, log file) -> exit code
 
 
@@ -66,29 +69,72 @@ def _run_step(step: Step, runner: Runner, git: str, say: Callable[[str], None]) 
     return record
 
 
-def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[[str], None] = print) -> dict:
+@contextlib.contextmanager
+def _step_lock(step: Step, say: Callable[[str], None]):
+    """Hold the step's lock file: a second pipeline process (--only) waits for the first to
+    finish a step instead of training into the same folder."""
+    step.folder.mkdir(parents=True, exist_ok=True)
+    with open(step.folder / LOCK_FILE, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            say(f"step {step.name}: another pipeline process is running it; waiting")
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _selected(steps: list[Step], only: set[str] | None) -> list[Step]:
+    if only is None:
+        return steps
+    unknown = sorted(only - {s.name for s in steps})
+    if unknown:
+        raise ValueError(f"--only: no step named {', '.join(unknown)}; the steps are {', '.join(s.name for s in steps)}")
+    by_name, selected = {s.name: s for s in steps}, [s for s in steps if s.name in only]
+    for step in selected:
+        missing = [d for d in step.deps if d not in only and by_name[d].done() is None]
+        if missing:
+            raise ValueError(f"--only: step {step.name} needs {', '.join(missing)}, not done yet (run it first, "
+                             "or add it to --only)")
+    return selected
+
+
+def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[[str], None] = print,
+                 only: set[str] | None = None) -> dict:
     """Run (or finish) `cfg`; return the pipeline.json content.
 
+    `only`: run just these steps (each one's inputs must be done, or be earlier in `only`),
+    e.g. an ablation student in a second process beside the main run; such a partial run
+    writes its steps' stage.json only, and the full run writes pipeline.json and report.md.
+
     Raises:
-        ValueError: the output folder is not the pipeline's (experiments.io), or a step failed.
+        ValueError: the output folder is not the pipeline's (experiments.io), an `only` step
+            is unknown or its inputs are not done, or a step failed.
     """
     out = claim_output_dir(cfg.out, COMMAND, resume=True)
     steps = build_steps(cfg, out)
+    selected = _selected(steps, only)
     create_output_dir(out, COMMAND)
-    clean_partial(out, ("pipeline.json", "report.md", TAU_PLOT, MARKER))
+    if only is None:
+        clean_partial(out, ("pipeline.json", "report.md", TAU_PLOT, MARKER))
+    by_name = {s.name: s for s in steps}
     git = git_commit()
     t0 = time.perf_counter()
     records = []
-    for step in steps:
-        done = step.done()
-        if done is not None:
-            say(f"step {step.name}: cached ({step.folder.name})")
-            records.append({**done, "status": "cached"})
-            continue
-        records.append({**_run_step(step, runner, git, say), "status": "ran"})
+    for step in selected:
+        with _step_lock(step, say):
+            done = step.done()
+            if done is not None:
+                say(f"step {step.name}: cached ({step.folder.name})")
+                records.append({**done, "status": "cached"})
+                continue
+            records.append({**_run_step(step, runner, git, say), "status": "ran"})
     result = {"name": cfg.name, "config": cfg.source, "git": git, "wall_s": round(time.perf_counter() - t0, 1),
               "steps": records}
-    by_name = {s.name: s for s in steps}
+    if only is not None:
+        return result
     write_card(cfg, by_name, {r["name"]: r for r in records},
                f"optigeo pipeline --config {cfg.path}" if cfg.path else f"optigeo pipeline (config {cfg.name})")
     atomic_write_json(out / "pipeline.json", result)
