@@ -46,6 +46,8 @@ class TrainConfig:
 
     model: a key of MODEL_CONFIGS; model_overrides: ModelConfig field overrides.
     encoder_weights: optional local encoder weights file (DINOv3 in timm format).
+    init: optional checkpoint whose model weights start this run (a fine-tune: same model
+        and overrides; the optimizer, schedule and step count start fresh).
     data: dataset folders; data_weights: their sampling weights (default equal).
     augment: AugmentConfig fields (patch defaults to the model's), or None for none.
     out: output folder. steps: total optimizer steps. batch_size: per process.
@@ -64,6 +66,7 @@ class TrainConfig:
     batch_size: int = 8
     model_overrides: dict = field(default_factory=dict)
     encoder_weights: str | None = None
+    init: str | None = None
     data_weights: tuple[float, ...] | None = None
     augment: dict | None = None
     lr_encoder: float = 1e-5
@@ -273,6 +276,11 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
                             weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 ** (s // cfg.lr_halve_every))
     start = 0
+    if cfg.init is not None and not resume:  # on resume the run's own checkpoint holds the weights
+        try:
+            checkpoint.load_into(cfg.init, model)
+        except ValueError as exc:
+            raise ValueError(f"TrainConfig.init: {exc}") from None
     if resume:
         _check_resume(cfg, json.loads((out / "config.json").read_text()), out / "config.json")
         ckpt = checkpoint.load_into(last, model, opt)

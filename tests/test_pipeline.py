@@ -132,6 +132,25 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
                     "export-refine", "eval-refine"]
 
 
+def test_finetune_starts_from_the_student_and_is_the_shipped_model(tmp_path):
+    from experiments.pipeline.steps import shipped
+
+    d = _tiny(tmp_path / "p")
+    assert shipped({s.name: s for s in build_steps(parse_config(d), tmp_path)})[1].name == "export"
+    d["finetune"] = {"data": ["rehab"], "train": {**TRAIN, "steps": 3}}
+    steps = {s.name: s for s in build_steps(parse_config(d), tmp_path)}
+    names = list(steps)
+    assert names[names.index("eval") + 1:names.index("eval") + 4] == ["finetune", "export-finetune", "eval-finetune"]
+    ft = steps["finetune"]
+    assert ft.train["init"] == str(steps["student"].folder / "run" / "last.pt") and "student" in ft.deps
+    assert steps["eval-finetune"].params["models"] == ["student"]
+    assert [s.name for s in shipped(steps)] == ["finetune", "export-finetune", "eval-finetune"]
+    for bad, match in (({"model": "optigeo-r18"}, "must be the student's"), ({"init": "x.pt"}, "set by the pipeline")):
+        d["finetune"]["train"] = {**TRAIN, **bad}
+        with pytest.raises(ValueError, match=match):
+            parse_config(d)
+
+
 def test_child_runner_runs_a_command_and_logs_it(tmp_path):
     """The default runner: `optigeo ARGV` in a fresh interpreter, output appended to the log."""
     log = tmp_path / "step.log"

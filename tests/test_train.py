@@ -93,6 +93,26 @@ def test_resume_refuses_changed_config(planes, tmp_path):
         train(_cfg(planes, tmp_path / "o", steps=2, lr_head=5e-4), resume=True)
 
 
+def test_init_starts_from_a_checkpoints_weights(planes, tmp_path):
+    """TrainConfig.init (a fine-tune) loads the weights only: with no learning rate the run
+    ends where its init checkpoint was; another architecture or a missing file is refused."""
+    import torch
+
+    train(_cfg(planes, tmp_path / "a", steps=2))
+    init = str(tmp_path / "a" / "last.pt")
+    b = train(_cfg(planes, tmp_path / "b", steps=1, init=init, lr_encoder=0.0, lr_head=1e-12, weight_decay=0.0))
+    assert b.start_step == 0 and b.steps_run == [1]  # a fresh run, not a resume
+    wa = torch.load(init, weights_only=True)["model"]
+    wb = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["model"]
+    params = [k for k in wa if "running_" not in k and "num_batches" not in k]  # BatchNorm statistics move
+    assert len(params) > 50 and all(torch.allclose(wa[k], wb[k], atol=1e-6) for k in params)
+    with pytest.raises(ValueError, match="TrainConfig.init"):
+        train(_cfg(planes, tmp_path / "c", steps=1, init=init, model_overrides={"output": "metric"}))
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        train(_cfg(planes, tmp_path / "d", steps=1, init=str(tmp_path / "nope.pt")))
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
 def test_same_seed_same_losses_other_seed_differs(planes, tmp_path):
     a = train(_cfg(planes, tmp_path / "a", steps=2))
     b = train(_cfg(planes, tmp_path / "b", steps=2))

@@ -93,8 +93,9 @@ def run(args: argparse.Namespace) -> int:
           + ("" if only is not None else f"; report: {Path(cfg.out) / 'report.md'}"))
     if args.ship is not None:
         from experiments.pipeline.card import ship
+        from experiments.pipeline.steps import shipped
 
-        export = next(s for s in build_steps(cfg, Path(cfg.out).resolve()) if s.name == "export")
+        export = shipped({s.name: s for s in build_steps(cfg, Path(cfg.out).resolve())})[1]
         for path in ship(export.folder, args.ship):
             print(f"shipped {path}")
     return 0

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from experiments.pipeline.config import PipelineConfig, flag_args
 from experiments.pipeline.report import DEPTH_COLUMNS, depth_cells, eval_names, read_json, read_losses
-from experiments.pipeline.steps import DATA_DIR, RUN_DIR, Step
+from experiments.pipeline.steps import DATA_DIR, RUN_DIR, Step, shipped
 from optigeo.atomic import atomic_write_bytes, atomic_write_json, file_sha256
 
 CARD_JSON, CARD_MD, ONNX = "card.json", "MODEL_CARD.md", "student.onnx"
@@ -42,10 +42,15 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
         data[name] = {"command": spec["command"], "args": spec.get("args", {}), "frames": info.get("frames"),
                       "wall_s": records.get(f"data-{name}", {}).get("wall_s")}
     rehab = read_json(steps["rehab"].folder / DATA_DIR / "dataset.json") or {}
-    ev = steps["eval"]
-    metrics = {s: {m: (read_json(ev.folder / f"{s}__{m}.json") or {}).get("summary")
-                   for m in CARD_MODELS if m in ev.params["models"]} for s in eval_names(ev.params)}
-    onnx = steps["export"].folder / ONNX
+    trained, export, ev = shipped(steps)
+
+    def summary(split: str, model: str) -> dict | None:  # the sensor's rows are the pipeline eval's own
+        folder = (steps["eval"] if model == "sensor" else ev).folder
+        return (read_json(folder / f"{split}__{model}.json") or {}).get("summary")
+
+    metrics = {s: {m: summary(s, m) for m in CARD_MODELS if m in steps["eval"].params["models"]}
+               for s in eval_names(steps["eval"].params)}
+    onnx = export.folder / ONNX
     check = cfg.card.get("check")
     return {
         "model": cfg.student.train["model"], "model_overrides": cfg.student.train.get("model_overrides", {}),
@@ -56,6 +61,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
                                 "tau": cfg.rehab.get("tau", 0.1)},
         "teacher": _training(steps["teacher"], records.get("teacher")),
         "student": _training(steps["student"], records.get("student")),
+        **({"finetune": _training(trained, records.get(trained.name))} if trained.name == "finetune" else {}),
         "eval_args": cfg.eval["args"], "metrics": metrics,
         "check": None if check is None else {"split": check, "gen_data": cfg.data[check]["args"],
                                              "eval_args": cfg.eval["args"],
@@ -86,6 +92,8 @@ def card_markdown(card: dict) -> str:
              f"| file | {card['onnx']['bytes'] / 2**20:.1f} MiB, sha256 `{card['onnx']['sha256'][:16]}...` |",
              f"| student | {s['steps']} steps, {s['wall_s']} s, final loss {s['final_loss_mean_last_10']} "
              "(mean of the last 10) |",
+             *([f"| fine-tune | from the student, {card['finetune']['steps']} steps, {card['finetune']['wall_s']} s, "
+                f"final loss {card['finetune']['final_loss_mean_last_10']} |"] if "finetune" in card else []),
              f"| teacher | `{t['config']['model']}`, {t['steps']} steps, {t['wall_s']} s |",
              f"| rehab | tau = {card['rehab']['tau']}, {card['rehab']['frames']} frames, {card['rehab']['failed']} "
              "failed fits |", "", "## Data", "", "| dataset | command | frames | seed | wall (s) |",
@@ -103,7 +111,7 @@ def card_markdown(card: dict) -> str:
 
 def write_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, dict], command: str) -> Path | None:
     """Write card.json and MODEL_CARD.md beside the exported ONNX; None while it is not exported."""
-    folder = steps["export"].folder
+    folder = shipped(steps)[1].folder
     if not (folder / ONNX).is_file():
         return None
     card = build_card(cfg, steps, records, command)

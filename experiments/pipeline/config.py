@@ -5,6 +5,7 @@
      "teacher": {"data": ["<name>", ...], "data_weights": [..] | null, "train": {TrainConfig fields}},
      "rehab":   {"data": "<name>", "tau": 0.1, "tokens": null},
      "student": {"data": ["rehab" | "<name>", ...], "data_weights": [..] | null, "train": {...}},
+     "finetune": {"data": [...], "data_weights": [..] | null, "train": {...}},
      "export":  {"tokens": 28, "aspect": 1.767},
      "eval":    {"splits": ["<name>", ...], "models": ["student", "teacher", "sensor"], "args": {...},
                  "external": {"<name>": "<dataset folder>"}},
@@ -25,6 +26,11 @@ of report.md, rows named by ablation (or "student", the pipeline's own), listed 
 first when `check` is "ordered" (the report says whether transparent AbsRel falls
 along them on each split). `card` (optional): `check` names a small eval split whose
 gen-data arguments and student metrics the model card records, for a test to regenerate.
+
+`finetune` (optional): the student trained further from its checkpoint (`TrainConfig.init`),
+e.g. for metric depth at the robot camera; same model and overrides as the student. It is
+exported and evaluated as `export-finetune` / `eval-finetune`, and it is the model the card
+describes and `--ship` copies; the ablation tables compare the students before it.
 
 `nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
 --nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
@@ -47,7 +53,7 @@ DATA_COMMANDS = {"gen-data": "experiments.commands.gen_data", "gen-targeted": "e
 EVAL_MODELS = ("student", "student-metric", "teacher", "sensor")  # student-metric: the student, not aligned
 REHAB_NAME = "rehab"  # the student's name for the rehabilitated dataset
 SECTIONS = ("name", "out", "threads", "data", "teacher", "rehab", "student", "export", "eval")
-OPTIONAL = ("threads", "nproc_per_node", "ablations", "label_quality", "report", "card")
+OPTIONAL = ("threads", "nproc_per_node", "finetune", "ablations", "label_quality", "report", "card")
 REPORT_FIELDS = ("title", "rows", "check", "paper")
 ABLATION_FIELDS = ("label", "tau", "student_data", "data_weights")
 MAIN_STUDENT = "student"  # the ablation tables' name for the pipeline's own student
@@ -109,7 +115,7 @@ def _train_spec(d: dict, where: str, names: set[str]) -> TrainSpec:
     unknown = [n for n in data if n not in names]
     if not data or unknown:
         raise ValueError(f"{where}.data: {list(data)} must name some of {sorted(names)}")
-    taken = sorted({"data", "out", "data_weights"} & set(d["train"]))
+    taken = sorted({"data", "out", "data_weights", "init"} & set(d["train"]))
     if taken:
         raise ValueError(f"{where}.train: {taken} are set by the pipeline; remove them")
     spec = TrainSpec(data, dict(d["train"]), None if d.get("data_weights") is None else tuple(d["data_weights"]))
@@ -165,6 +171,7 @@ class PipelineConfig:
     eval: dict
     threads: int = 2
     nproc_per_node: int = 1
+    finetune: TrainSpec | None = None
     ablations: tuple[Ablation, ...] = ()
     label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
     report: tuple[dict, ...] = ()
@@ -211,6 +218,12 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     _check_flags("experiments.commands.rehab", args, f"{where}.rehab",
                  {"teacher": "t.pt", "data": "d", "out": "o", "threads": threads})
     student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
+    finetune = None
+    if "finetune" in d:
+        finetune = _train_spec(d["finetune"], f"{where}.finetune", set(data) | {REHAB_NAME})
+        same = ("model", "model_overrides")
+        if any(finetune.train.get(k) != student.train.get(k) for k in same):
+            raise ValueError(f"{where}.finetune.train: {list(same)} must be the student's (it starts from its weights)")
     _check_flags("experiments.commands.export", d["export"], f"{where}.export", {"out": "x.onnx"}, ("last.pt",))
     ev = d["eval"] if isinstance(d["eval"], dict) else {}
     splits, models = ev.get("splits", []), ev.get("models", [])
@@ -233,8 +246,8 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
                                 or quality["data"] not in data):
         raise ValueError(f"{where}.label_quality: expected {{\"data\": one of {sorted(data)}}}")
     quality = None if quality is None else quality["data"]
-    trained = set(teacher.data) | {rehab["data"]} | {n for s in (student, *(a.student for a in ablations))
-                                                     for n in s.data}
+    trained = set(teacher.data) | {rehab["data"]} | {n for s in (student, finetune, *(a.student for a in ablations))
+                                                     if s is not None for n in s.data}
     overlap = sorted((set(splits) | {quality} - {None}) & trained)
     if overlap:
         raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality) and also trained on; "
@@ -246,7 +259,7 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
                           {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
                            **({"external": dict(external)} if external else {})},
-                          threads, procs, ablations, quality, tables, dict(card), source=d)
+                          threads, procs, finetune, ablations, quality, tables, dict(card), source=d)
 
 
 def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:

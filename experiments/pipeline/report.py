@@ -163,7 +163,9 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
     if quality:
         lines += _quality_rows(f"Held-out glass scenes ({cfg.label_quality}), rehabilitated only to be scored",
                                quality)
-    lines += _eval_table(steps["eval"])
+    lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
+    if "eval-finetune" in steps:
+        lines += _eval_table(steps["eval-finetune"], "The fine-tuned student (the shipped model)")
     evals = student_evals(cfg, steps)
     if cfg.report:
         lines += ["## Ablations (scale-shift aligned, transparent AbsRel decides the check)", ""]
@@ -173,8 +175,8 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
     return "\n".join(lines) + "\n"
 
 
-def _eval_table(ev: Step) -> list[str]:
-    lines = ["## Held-out evaluation (`optigeo eval`)", "",
+def _eval_table(ev: Step, title: str) -> list[str]:
+    lines = [f"## {title}", "",
              "| split | model | region | frames | coverage | AbsRel | d1.05 | d1.25 | F1 r1 |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     notes: list[str] = []

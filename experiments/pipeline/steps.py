@@ -75,13 +75,16 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
     def data_deps(names, rehab: str = "rehab") -> list[str]:
         return [rehab if n == REHAB_NAME else _data_name(n) for n in names]
 
-    def train_step(name: str, spec: TrainSpec, rehab: str = "rehab") -> Step:
+    def train_step(name: str, spec: TrainSpec, rehab: str = "rehab", init: Step | None = None) -> Step:
         params = {"train": spec.train, "data": list(spec.data), "data_weights": spec.data_weights}
         if cfg.nproc_per_node > 1:  # DDP ranks change the effective batch, so they are part of the key
             params["nproc_per_node"] = cfg.nproc_per_node
-        step = add(Step(name, "teacher" if name == "teacher" else "student", params, data_deps(spec.data, rehab)))
+        deps = data_deps(spec.data, rehab) + ([] if init is None else [init.name])
+        step = add(Step(name, "teacher" if name == "teacher" else "student", params, deps))
         step.procs = cfg.nproc_per_node
         step.train = spec.config([dataset_folder(n, rehab) for n in spec.data], str(step.folder / RUN_DIR))
+        if init is not None:
+            step.train["init"] = str(init.folder / RUN_DIR / "last.pt")
         return step
 
     teacher = train_step("teacher", cfg.teacher)
@@ -127,6 +130,10 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
 
     eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
               {"student-metric": {"align": "none"}, "teacher": own_tokens(cfg.teacher)})
+    if cfg.finetune is not None:
+        tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, init=student))
+        eval_step("eval-finetune", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
+                  ["export-finetune"], {"student-metric": {"align": "none"}})
     for a in cfg.ablations:
         rehab_name = "rehab" if a.tau is None else f"rehab-tau{a.tau:g}"
         if rehab_name not in steps:
@@ -142,6 +149,13 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         step = steps[_data_name(name)]
         step.argv = [[spec["command"], "--out", str(step.folder / DATA_DIR), *flag_args(spec.get("args", {}))]]
     return list(steps.values())
+
+
+def shipped(steps: dict[str, Step]) -> tuple[Step, Step, Step]:
+    """(training, export, eval) steps of the model the card describes and --ship copies:
+    the fine-tuned student when the config has one, else the student."""
+    tag = "-finetune" if "finetune" in steps else ""
+    return steps["finetune" if tag else "student"], steps[f"export{tag}"], steps[f"eval{tag}"]
 
 
 def commands(step: Step) -> list[list[str]]:
