@@ -77,9 +77,9 @@ def test_shipped_results_load_as_format_2():
     assert "format" not in old and "goal_tolerance" in old["config"]["trial"]
     res = load_results(SHIPPED / "results.json")
     assert res["format"] == 2 and len(res["trials"]) == 180
-    student = res["sources"]["student:models/optigeo-student.onnx"]
+    student = res["sources"]["student:models/legacy/optigeo-student-r18.onnx"]
     assert student["outcomes"] == {"success": 24, "collision": 20, "timeout": 0, "gave_up": 16, "error": 0}
-    assert student["success"] == old["sources"]["student:models/optigeo-student.onnx"]["success"]
+    assert student["success"] == old["sources"]["student:models/legacy/optigeo-student-r18.onnx"]["success"]
     assert res["sources"]["sensor"]["ci95"] == old["sources"]["sensor"]["ci95"]
     assert res["config"]["trial"]["nav"]["xy_goal_tolerance"] == 0.25
     assert res["config"]["trial"]["nav_profile"] == "legacy"
@@ -92,13 +92,13 @@ def test_shipped_study_resumes_and_reports_without_rerunning(tmp_path, monkeypat
     shutil.copytree(SHIPPED, out)  # unmarked: a study from before output markers, adopted on --resume
     monkeypatch.chdir(ROOT)  # its student source is a path relative to the repository
     before = read_log(out / "trials.jsonl")
-    cfg = StudyConfig(trials=2, sources=("sensor", "oracle", "student:models/optigeo-student.onnx"),
+    cfg = StudyConfig(trials=2, sources=("sensor", "oracle", "student:models/legacy/optigeo-student-r18.onnx"),
                       trial=TrialConfig(nav_profile="legacy"))
     results = run_study(cfg, out, resume=True, progress=False)
     after = read_log(out / "trials.jsonl")
     assert after == before, "every trial was in the log: none ran again"
     assert results["format"] == 2 and len(results["trials"]) == 18
-    assert results["sources"]["student:models/optigeo-student.onnx"]["outcomes"]["gave_up"] == 1  # partition 1
+    assert results["sources"]["student:models/legacy/optigeo-student-r18.onnx"]["outcomes"]["gave_up"] == 1  # partition 1
     report = (out / "report.md").read_text()
     assert "| gave up |" in report and "| *OptiGeo (paper, real robot)* | 70% | 85% | 80% | 78.3% | | |" in report
     assert json.loads((out / ".optigeo-output.json").read_text()) == {"command": "study"}
