@@ -163,9 +163,9 @@ class OnnxDepthModel:
         x = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
         out = self.run(x.astype(np.float32).transpose(2, 0, 1)[None] / 255.0)
         pts_m, prob_m = out["points"][0], out["mask"][0]
+        prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
         if K is None:  # focal and shift together, on the frame's pixel grid (square pixels)
             pts = cv2.resize(pts_m, (w, h), interpolation=cv2.INTER_LINEAR)
-            prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
             valid = prob > 0.5
             f, shift = recover_focal_shift(pts, valid if valid.any() else np.ones_like(valid))
             K = np.array([[f, 0.0, w / 2.0], [0.0, f, h / 2.0], [0.0, 0.0, 1.0]])
@@ -176,7 +176,6 @@ class OnnxDepthModel:
             shift = solve_shift(pts_m, scale_intrinsics(K, self.width / w, self.height / h),
                                 valid_m if valid_m.any() else np.ones_like(valid_m))
             depth = cv2.resize(pts_m[..., 2] + np.float32(shift), (w, h), interpolation=cv2.INTER_LINEAR)
-            prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
         depth = np.where(depth > 0, depth, np.inf).astype(np.float32)
         points = self._points(depth, K)
         return Prediction(points, depth, prob.astype(np.float32), self.output_type, K)

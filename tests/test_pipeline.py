@@ -15,11 +15,12 @@ from pathlib import Path
 import pytest
 
 from experiments.cli import main
-from experiments.pipeline.config import flag_args, load_config, parse_config
 from experiments.commands.pipeline import run_inline
-from experiments.pipeline.runner import run_child, run_pipeline
+from experiments.io import create_output_dir
 from experiments.pipeline.card import verify_card
-from experiments.pipeline.steps import build_steps, commands
+from experiments.pipeline.config import flag_args, load_config, parse_config
+from experiments.pipeline.runner import LOCK_FILE, run_child, run_pipeline
+from experiments.pipeline.steps import build_steps, commands, shipped
 
 torch = pytest.importorskip("torch", reason="the pipeline trains")  # imported before any renderer runs
 torch.set_num_threads(1)
@@ -133,8 +134,6 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
 
 
 def test_finetune_starts_from_the_student_and_is_the_shipped_model(tmp_path):
-    from experiments.pipeline.steps import shipped
-
     d = _tiny(tmp_path / "p")
     assert shipped({s.name: s for s in build_steps(parse_config(d), tmp_path)})[1].name == "export"
     d["finetune"] = {"data": ["rehab"], "train": {**TRAIN, "steps": 3}}
@@ -214,10 +213,6 @@ def test_a_step_another_process_runs_is_waited_for(tmp_path):
     import fcntl
     import threading
 
-    from experiments.pipeline.runner import LOCK_FILE
-
-    from experiments.io import create_output_dir
-
     cfg = parse_config(_tiny(tmp_path / "p"))
     create_output_dir((tmp_path / "p").resolve(), "pipeline")  # as the first process made it
     first = build_steps(cfg, (tmp_path / "p").resolve())[0]
@@ -257,8 +252,7 @@ def test_a_step_another_process_runs_is_waited_for(tmp_path):
 def test_bad_config_refused_before_anything(tmp_path, capsys, edit, match):
     d = _tiny(tmp_path / "new" / "out")
     edit(d)
-    path = tmp_path / "cfg.json"
-    path.write_text(json.dumps(d))
+    path = _write(tmp_path, d)
     assert main(["pipeline", "--config", str(path)]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
@@ -289,8 +283,7 @@ def test_check_training_runs_one_ddp_step_per_stage(tmp_path, capsys):
     """--check-training: one real step of teacher and student, the student on 2 torchrun ranks."""
     d = _tiny(tmp_path / "never")
     d["nproc_per_node"] = 2
-    path = tmp_path / "cfg.json"
-    path.write_text(json.dumps(d))
+    path = _write(tmp_path, d)
     out = tmp_path / "check"
     assert main(["pipeline", "--config", str(path), "--check-training", str(out), "--check-procs", "2"]) == 0
     res = json.loads((out / "check-teacher-student.json").read_text())

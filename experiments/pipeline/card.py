@@ -54,7 +54,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
     check = cfg.card.get("check")
     return {
         "model": cfg.student.train["model"], "model_overrides": cfg.student.train.get("model_overrides", {}),
-        "pipeline": {"name": cfg.name, "command": command, "git": records.get("student", {}).get("git"),
+        "pipeline": {"name": cfg.name, "command": command, "git": records.get(trained.name, {}).get("git"),
                      "config": cfg.source},
         "onnx": {"sha256": file_sha256(onnx), "bytes": onnx.stat().st_size, "export": cfg.export},
         "data": data, "rehab": {"frames": rehab.get("frames"), "failed": len(rehab.get("failed", [])),

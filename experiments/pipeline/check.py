@@ -26,8 +26,6 @@ COMMAND = "pipeline-check"
 TINY_DATA = ["gen-data", "--frames", "2", "--views-per-world", "2", "--worlds", "glass_door", "--size", "96x64",
              "--label", "sensor", "--seed", "1000000000"]
 Runner = Callable[[list[str], Path], int]
-
-
 STAGES = ("teacher", "student")
 
 
@@ -50,8 +48,10 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
     if not (data / "index.txt").is_file():
         if runner([*TINY_DATA[:1], "--out", str(data), *TINY_DATA[1:]], log) != 0:
             raise ValueError(f"tiny dataset: gen-data failed; see {log}")
+    specs = {"teacher": cfg.teacher, "student": cfg.student}
     done = []
-    for name, spec in ((n, s) for n, s in (("teacher", cfg.teacher), ("student", cfg.student)) if n in stages):
+    for name in (n for n in STAGES if n in stages):
+        spec = specs[name]
         ranks = min(cfg.nproc_per_node, procs)
         train = {**spec.train, "data": [str(data)], "data_weights": None, "out": str(out / name), "steps": 1,
                  "batch_size": 1, "num_workers": 0, "threads": 1, "ckpt_every": 1, "log_every": 1, "device": "cpu"}
@@ -62,9 +62,9 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
         t0 = time.perf_counter()
         code = runner(argv, log)
         done.append({"stage": name, "model": spec.train["model"], "ranks": ranks,
-                       "config_ranks": cfg.nproc_per_node, "command": f"optigeo {shlex.join(argv)}",
-                       "wall_s": round(time.perf_counter() - t0, 1), "exit": code,
-                       "loss": _first_loss(out / name / "losses.jsonl")})
+                     "config_ranks": cfg.nproc_per_node, "command": f"optigeo {shlex.join(argv)}",
+                     "wall_s": round(time.perf_counter() - t0, 1), "exit": code,
+                     "loss": _first_loss(out / name / "losses.jsonl")})
         if code != 0:
             raise ValueError(f"{name}: one training step failed (exit {code}); see {log}")
     # ru_maxrss of the children: the largest rank's peak, in KiB on Linux

@@ -86,13 +86,13 @@ def _step_lock(step: Step, say: Callable[[str], None]):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _selected(steps: list[Step], only: set[str] | None) -> list[Step]:
+def _selected(by_name: dict[str, Step], only: set[str] | None) -> list[Step]:
     if only is None:
-        return steps
-    unknown = sorted(only - {s.name for s in steps})
+        return list(by_name.values())
+    unknown = sorted(only - set(by_name))
     if unknown:
-        raise ValueError(f"--only: no step named {', '.join(unknown)}; the steps are {', '.join(s.name for s in steps)}")
-    by_name, selected = {s.name: s for s in steps}, [s for s in steps if s.name in only]
+        raise ValueError(f"--only: no step named {', '.join(unknown)}; the steps are {', '.join(by_name)}")
+    selected = [s for s in by_name.values() if s.name in only]
     for step in selected:
         missing = [d for d in step.deps if d not in only and by_name[d].done() is None]
         if missing:
@@ -114,12 +114,11 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
             is unknown or its inputs are not done, or a step failed.
     """
     out = claim_output_dir(cfg.out, COMMAND, resume=True)
-    steps = build_steps(cfg, out)
-    selected = _selected(steps, only)
+    by_name = {s.name: s for s in build_steps(cfg, out)}
+    selected = _selected(by_name, only)
     create_output_dir(out, COMMAND)
     if only is None:
         clean_partial(out, ("pipeline.json", "report.md", TAU_PLOT, MARKER))
-    by_name = {s.name: s for s in steps}
     git = git_commit()
     t0 = time.perf_counter()
     records = []

@@ -23,6 +23,7 @@ DONE_FILE = "stage.json"
 RUN_DIR = "run"  # a training step's TrainConfig.out inside its folder
 DATA_DIR = "data"  # a data or rehab step's dataset inside its folder
 TRAIN_CONFIG = "train_config.json"
+METRIC_AS_IS = {"student-metric": {"align": "none"}}  # eval flags of the student's metric depth, not aligned
 
 
 @dataclass
@@ -129,11 +130,11 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         return step
 
     eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
-              {"student-metric": {"align": "none"}, "teacher": own_tokens(cfg.teacher)})
+              {**METRIC_AS_IS, "teacher": own_tokens(cfg.teacher)})
     if cfg.finetune is not None:
         tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, init=student))
         eval_step("eval-finetune", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
-                  ["export-finetune"], {"student-metric": {"align": "none"}})
+                  ["export-finetune"], METRIC_AS_IS)
     for a in cfg.ablations:
         rehab_name = "rehab" if a.tau is None else f"rehab-tau{a.tau:g}"
         if rehab_name not in steps:
