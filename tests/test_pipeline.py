@@ -231,6 +231,23 @@ def test_a_step_another_process_runs_is_waited_for(tmp_path):
     assert ran == [] and said[-1] == f"step {first.name}: cached ({first.folder.name})"
 
 
+def test_progress_report_shows_what_is_done_and_runs_nothing(tmp_path, capsys):
+    d = _tiny(tmp_path / "p")
+    cfg = parse_config(d)
+    steps = build_steps(cfg, (tmp_path / "p").resolve())
+    create_output_dir((tmp_path / "p").resolve(), "pipeline")
+    first = steps[0]
+    first.folder.mkdir(parents=True)
+    (first.folder / "stage.json").write_text(json.dumps({"key": first.key, "name": first.name, "wall_s": 12.5}))
+    assert main(["pipeline", "--config", str(_write(tmp_path, d)), "--report"]) == 0
+    assert f"1 of {len(steps)} steps done" in capsys.readouterr().out
+    report = (tmp_path / "p" / "report.md").read_text()
+    assert f"in progress: 1 of {len(steps)} steps done, 12.5 s of step wall time" in report
+    assert f"| {first.name} | done | 12.5 |" in report and "| teacher | not run | - |" in report
+    assert sorted(p.name for p in (tmp_path / "p").iterdir() if not p.name.startswith(".")) == \
+        sorted([first.folder.name, "report.md"])  # nothing ran, no tau plot without results
+
+
 @pytest.mark.parametrize("edit,match", [
     (lambda d: d["data"]["real"]["args"].update(out="x"), "set by the pipeline"),
     (lambda d: d["data"]["real"]["args"].update(label="lidar"), "label"),

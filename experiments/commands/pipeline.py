@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of step names (see --dry-run) to run, e.g. one ablation's "
                              "student-base,export-base,eval-base in a second process beside the main run; "
                              "their inputs must be done. The run without --only writes the report")
+    parser.add_argument("--report", action="store_true",
+                        help="write report.md from the steps done so far (a run still going, or one to finish "
+                             "another day); run nothing")
     parser.add_argument("--inline", action="store_true",
                         help="run every command in this process (no interpreter start-up per command)")
 
@@ -80,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"{step.name} [{state}] {step.folder}")
             for argv in commands(step):
                 print("  optigeo " + " ".join(argv))
+        return 0
+    if args.report:
+        from experiments.pipeline.runner import write_progress_report
+
+        path, done, total = write_progress_report(cfg)
+        print(f"pipeline {cfg.name}: {done} of {total} steps done; report: {path}")
         return 0
     if args.inline:
         import torch  # noqa: F401  (before any renderer: see run_inline)

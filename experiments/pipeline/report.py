@@ -133,16 +133,20 @@ def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path:
     tau_of.update({a.name: a.tau for a in cfg.ablations if a.tau is not None and a.student.data == cfg.student.data})
     if len(tau_of) < 2:
         return False
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    series = {}
     for split in cfg.eval["splits"]:
         pts = sorted((t, _value(evals, n, split, "transparent", "abs_rel")) for n, t in tau_of.items())
-        pts = [(t, v) for t, v in pts if v is not None]
-        if pts:
-            ax.plot(*zip(*pts), marker="o", label=f"student, {split}")
+        series[f"student, {split}"] = [(t, v) for t, v in pts if v is not None]
     q = sorted((t, (read_json(p) or {}).get("quality")) for t, p in quality.items())
-    q = [(t, v["rehabilitated"]["transparent"]["abs_rel"]) for t, v in q if v]
-    if q:
-        ax.plot(*zip(*q), marker="s", linestyle="--", color="k", label="rehabilitated label (held-out glass)")
+    labels = [(t, v["rehabilitated"]["transparent"]["abs_rel"]) for t, v in q if v]
+    if not labels and not any(len(pts) >= 2 for pts in series.values()):
+        return False  # nothing to draw against tau yet
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for name, pts in series.items():
+        if pts:
+            ax.plot(*zip(*pts), marker="o", label=name)
+    if labels:
+        ax.plot(*zip(*labels), marker="s", linestyle="--", color="k", label="rehabilitated label (held-out glass)")
     ax.set_xlabel("trimming ratio tau")
     ax.set_ylabel("AbsRel on transparent pixels")
     ax.grid(alpha=0.3)
@@ -154,8 +158,12 @@ def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path:
 
 
 def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path) -> str:
-    lines = [f"# Pipeline `{result['name']}`", "", f"Commit `{result['git']}`; this run {result['wall_s']} s.", "",
-             "| step | status | wall (s) | key |", "|---|---|---:|---|"]
+    done = sum(r["status"] != "not run" for r in result["steps"])
+    run = (f"in progress: {done} of {len(result['steps'])} steps done, {result['wall_s']} s of step wall time"
+           if result.get("partial") else f"this run {result['wall_s']} s")
+    lines = [f"# Pipeline `{result['name']}`", "", f"Commit `{result['git']}`; {run}.", "",
+             "Wall (s) is a step's last run: a step resumed after an interruption counts only the part after it.",
+             "", "| step | status | wall (s) | key |", "|---|---|---:|---|"]
     lines += [f"| {r['name']} | {r['status']} | {r['wall_s']} | `{r['key'][:12]}` |" for r in result["steps"]]
     lines += ["", "## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
     lines += _quality_rows("Rehabilitated training labels (the real frames)", _rehab_steps(cfg, steps, "rehab"))

@@ -139,3 +139,22 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
     atomic_write_json(out / "pipeline.json", result)
     atomic_write_bytes(out / "report.md", report(result, by_name, cfg, out).encode())
     return result
+
+
+def write_progress_report(cfg: PipelineConfig) -> tuple[Path, int, int]:
+    """report.md (and tau.png) of the steps done so far, running nothing: a run that spans
+    days can be read, and quoted, while it goes on. The next full run replaces it.
+    Returns (report path, steps done, steps in the config)."""
+    out = claim_output_dir(cfg.out, COMMAND, resume=True)
+    by_name = {s.name: s for s in build_steps(cfg, out)}
+    records = []
+    for step in by_name.values():
+        done = step.done()
+        records.append({**done, "status": "done"} if done is not None else
+                       {"name": step.name, "status": "not run", "wall_s": "-", "key": step.key})
+    finished = [r for r in records if r["status"] == "done"]
+    result = {"name": cfg.name, "config": cfg.source, "git": git_commit(), "steps": records,
+              "wall_s": round(sum(r["wall_s"] for r in finished), 1), "partial": len(finished) < len(records)}
+    path = out / "report.md"
+    atomic_write_bytes(path, report(result, by_name, cfg, out).encode())
+    return path, len(finished), len(records)
