@@ -114,6 +114,9 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     assert main(["pipeline", "--config", str(_write(tmp_path, _tiny(out))), "--ship", str(shipped)]) == 0
     assert sorted(p.name for p in shipped.iterdir()) == ["README.md", "optigeo-student.card.json",
                                                        "optigeo-student.onnx"]
+    again = tmp_path / "models-again"  # --report --ship: the same files, nothing run
+    assert main(["pipeline", "--config", str(_write(tmp_path, _tiny(out))), "--report", "--ship", str(again)]) == 0
+    assert all((again / p.name).read_bytes() == p.read_bytes() for p in shipped.iterdir())
     if card["check"]["summary"]:  # two training steps may leave every frame unscored
         assert verify_card(shipped / "optigeo-student.card.json", shipped / "optigeo-student.onnx",
                            tmp_path / "verify", run_inline) == []
@@ -246,6 +249,8 @@ def test_progress_report_shows_what_is_done_and_runs_nothing(tmp_path, capsys):
     assert f"| {first.name} | done | 12.5 |" in report and "| teacher | not run | - |" in report
     assert sorted(p.name for p in (tmp_path / "p").iterdir() if not p.name.startswith(".")) == \
         sorted([first.folder.name, "report.md"])  # nothing ran, no tau plot without results
+    assert main(["pipeline", "--config", str(_write(tmp_path, d)), "--report", "--ship", str(tmp_path / "m")]) == 2
+    assert "until its shipped model is evaluated" in capsys.readouterr().err and not (tmp_path / "m").exists()
 
 
 @pytest.mark.parametrize("edit,match", [

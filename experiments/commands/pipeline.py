@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --check-training: the stages to check (default teacher,student)")
     parser.add_argument("--ship", metavar="DIR", default=None,
                         help="after the run, copy the student ONNX and its model card into DIR "
-                             "(models/: optigeo-student.onnx, optigeo-student.card.json, README.md)")
+                             "(models/: optigeo-student.onnx, optigeo-student.card.json, README.md); with --report, "
+                             "ship once the shipped model is evaluated, without running the rest")
     parser.add_argument("--only", metavar="STEPS", default=None,
                         help="comma list of step names (see --dry-run) to run, e.g. one ablation's "
                              "student-base,export-base,eval-base in a second process beside the main run; "
@@ -89,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
 
         path, done, total = write_progress_report(cfg)
         print(f"pipeline {cfg.name}: {done} of {total} steps done; report: {path}")
+        if args.ship is not None:
+            _ship(cfg, args.ship)
         return 0
     if args.inline:
         import torch  # noqa: F401  (before any renderer: see run_inline)
@@ -101,10 +104,16 @@ def run(args: argparse.Namespace) -> int:
           f"{len(result['steps']) - len(ran)} cached, {result['wall_s']} s"
           + ("" if only is not None else f"; report: {Path(cfg.out) / 'report.md'}"))
     if args.ship is not None:
-        from experiments.pipeline.card import ship
-        from experiments.pipeline.steps import shipped
-
-        export = shipped({s.name: s for s in build_steps(cfg, Path(cfg.out).resolve())})[1]
-        for path in ship(export.folder, args.ship):
-            print(f"shipped {path}")
+        _ship(cfg, args.ship)
     return 0
+
+
+def _ship(cfg, dest: str) -> None:
+    from pathlib import Path
+
+    from experiments.pipeline.card import ship
+    from experiments.pipeline.steps import build_steps, shipped
+
+    export = shipped({s.name: s for s in build_steps(cfg, Path(cfg.out).resolve())})[1]
+    for path in ship(export.folder, dest):
+        print(f"shipped {path}")

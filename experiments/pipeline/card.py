@@ -125,7 +125,8 @@ def ship(folder: Path, dest: str | Path) -> list[Path]:
     dest = Path(dest)
     missing = [n for n in SHIPPED if not (folder / n).is_file()]
     if missing:
-        raise ValueError(f"--ship: the pipeline has not produced {missing} in {folder} yet; run it to the end first")
+        raise ValueError(f"--ship: the pipeline has not produced {missing} in {folder} yet; run it until its "
+                         "shipped model is evaluated (then `--report --ship DIR`), or to the end")
     dest.mkdir(parents=True, exist_ok=True)
     out = []
     for src, name in SHIPPED.items():

@@ -24,7 +24,7 @@ from experiments.io import MARKER, claim_output_dir, clean_partial, create_outpu
 from experiments.pipeline.card import write_card
 from experiments.pipeline.config import PipelineConfig
 from experiments.pipeline.report import TAU_PLOT, report
-from experiments.pipeline.steps import DONE_FILE, TRAIN_CONFIG, Step, build_steps, commands
+from experiments.pipeline.steps import DONE_FILE, TRAIN_CONFIG, Step, build_steps, commands, shipped
 from experiments.study.runner import git_commit
 from optigeo.atomic import atomic_write_bytes, atomic_write_json
 
@@ -134,17 +134,21 @@ def run_pipeline(cfg: PipelineConfig, runner: Runner = run_child, say: Callable[
               "steps": records}
     if only is not None:
         return result
-    write_card(cfg, by_name, {r["name"]: r for r in records},
-               f"optigeo pipeline --config {cfg.path}" if cfg.path else f"optigeo pipeline (config {cfg.name})")
+    write_card(cfg, by_name, {r["name"]: r for r in records}, _command(cfg))
     atomic_write_json(out / "pipeline.json", result)
     atomic_write_bytes(out / "report.md", report(result, by_name, cfg, out).encode())
     return result
 
 
+def _command(cfg: PipelineConfig) -> str:
+    return f"optigeo pipeline --config {cfg.path}" if cfg.path else f"optigeo pipeline (config {cfg.name})"
+
+
 def write_progress_report(cfg: PipelineConfig) -> tuple[Path, int, int]:
     """report.md (and tau.png) of the steps done so far, running nothing: a run that spans
-    days can be read, and quoted, while it goes on. The next full run replaces it.
-    Returns (report path, steps done, steps in the config)."""
+    days can be read, and quoted, while it goes on. The next full run replaces it. The
+    model card is written too once the shipped model is evaluated (it reads only that
+    model's steps, not the ablations). Returns (report path, steps done, steps in the config)."""
     out = claim_output_dir(cfg.out, COMMAND, resume=True)
     by_name = {s.name: s for s in build_steps(cfg, out)}
     records = []
@@ -155,6 +159,8 @@ def write_progress_report(cfg: PipelineConfig) -> tuple[Path, int, int]:
     finished = [r for r in records if r["status"] == "done"]
     result = {"name": cfg.name, "config": cfg.source, "git": git_commit(), "steps": records,
               "wall_s": round(sum(r["wall_s"] for r in finished), 1), "partial": len(finished) < len(records)}
+    if all(s.done() is not None for s in shipped(by_name)):
+        write_card(cfg, by_name, {r["name"]: r for r in finished}, _command(cfg))
     path = out / "report.md"
     atomic_write_bytes(path, report(result, by_name, cfg, out).encode())
     return path, len(finished), len(records)
