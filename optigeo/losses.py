@@ -22,7 +22,7 @@ dense labels).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Literal, Mapping, Sequence
 
@@ -71,6 +71,22 @@ DEFAULT_WEIGHTS: Mapping[str, TermWeights] = MappingProxyType({
     "sensor": TermWeights(1, 1, 0, 0, 0, 0, 0, 1),
     "rehabilitated": TermWeights(1, 1, 1, 0, 0.1, 1, 0.1, 1),
 })
+
+
+def override_weights(overrides: Mapping[str, Mapping[str, float]]) -> dict[str, TermWeights]:
+    """DEFAULT_WEIGHTS with the given terms changed: {"rehabilitated": {"edge": 0}} turns off
+    one term of one row and keeps the rest of that row (an unlisted field keeps the row's
+    default, not TermWeights' own: "rehabilitated" has no level-64 term unless asked). A
+    label type outside DEFAULT_WEIGHTS starts from TermWeights()."""
+    out = dict(DEFAULT_WEIGHTS)
+    for label_type, terms in overrides.items():
+        try:
+            out[label_type] = replace(DEFAULT_WEIGHTS.get(label_type, TermWeights()), **terms)
+        except TypeError as exc:
+            raise ValueError(f"loss.weights[{label_type!r}]: {exc}") from None
+    return out
+
+
 # MoGe's angle clamps (radians): below the floor the gradient is zero (noise tolerance),
 # above 90 deg a reversed vector costs what a perpendicular one does.
 NORMAL_ANGLE_RANGE = (math.radians(1.0), math.radians(90.0))

@@ -56,7 +56,8 @@ class TrainConfig:
     amp: "bf16" autocast or "none". device: "auto" | "cpu" | "cuda".
     ckpt_every / log_every: in steps. seed: the one seed. threads: torch CPU threads.
     num_workers: DataLoader workers. progress: tqdm bar.
-    loss: LossConfig fields; "weights" rows replace the defaults of their label types only.
+    loss: LossConfig fields; "weights" {label type: {term: weight}} changes those terms of
+        the default rows (`losses.override_weights`).
     """
 
     model: str
@@ -207,8 +208,8 @@ def _loss_fn(cfg: TrainConfig):
     """(points, logits, batch, step) -> (loss, terms); patch sampling seeded by (seed, step)."""
     from optigeo import losses
     kw = dict(cfg.loss)
-    if "weights" in kw:  # the given label types replace their rows; the others keep the defaults
-        kw["weights"] = {**losses.DEFAULT_WEIGHTS, **{k: losses.TermWeights(**v) for k, v in kw["weights"].items()}}
+    if "weights" in kw:
+        kw["weights"] = losses.override_weights(kw["weights"])
     loss_cfg = losses.LossConfig(**kw)
 
     def fn(pts, logits, batch, step, log_scale=None):

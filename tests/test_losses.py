@@ -316,3 +316,14 @@ def test_collapsed_prediction_does_not_escape_the_global_loss():
     assert torch.all(loss > 1e-3)
     loss.sum().backward()
     assert pred.grad.abs().sum() > 0
+
+
+def test_weight_overrides_change_only_the_given_terms_of_the_default_row():
+    # a fine-tune that turns off the costly terms of rehabilitated labels must not turn on
+    # the level-64 patches that row never had (TermWeights' own default is 1)
+    w = L.override_weights({"rehabilitated": {"local_4": 0, "local_16": 0, "normal": 0, "edge": 0}})
+    assert w["rehabilitated"] == L.TermWeights(1, 0, 0, 0, 0, 0, 0.1, 1)
+    assert w["synthetic"] == L.DEFAULT_WEIGHTS["synthetic"] and w["sensor"] == L.DEFAULT_WEIGHTS["sensor"]
+    assert L.override_weights({"custom": {"edge": 0}})["custom"] == L.TermWeights(edge=0)
+    with pytest.raises(ValueError, match=r"loss.weights\['sensor'\].*bogus"):
+        L.override_weights({"sensor": {"bogus": 1}})
