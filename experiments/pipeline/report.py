@@ -173,7 +173,8 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
                                quality)
     lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
     if "eval-finetune" in steps:
-        lines += _eval_table(steps["eval-finetune"], "The fine-tuned student (the model the card describes and --ship copies)")
+        lines += _eval_table(steps["eval-finetune"],
+                             "The fine-tuned student (the model the card describes and --ship copies)")
     evals = student_evals(cfg, steps)
     if cfg.report:
         lines += ["## Ablations (scale-shift aligned, transparent AbsRel decides the check)", ""]

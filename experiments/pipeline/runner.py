@@ -159,7 +159,7 @@ def write_progress_report(cfg: PipelineConfig) -> tuple[Path, int, int]:
     finished = [r for r in records if r["status"] == "done"]
     result = {"name": cfg.name, "config": cfg.source, "git": git_commit(), "steps": records,
               "wall_s": round(sum(r["wall_s"] for r in finished), 1), "partial": len(finished) < len(records)}
-    if all(s.done() is not None for s in shipped(by_name)):
+    if {s.name for s in shipped(by_name)} <= {r["name"] for r in finished}:
         write_card(cfg, by_name, {r["name"]: r for r in finished}, _command(cfg))
     path = out / "report.md"
     atomic_write_bytes(path, report(result, by_name, cfg, out).encode())
