@@ -4,6 +4,7 @@ from the study's, bit-identical reruns, leftovers cleaned, nothing created on ba
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +88,27 @@ def test_refuses_other_config_and_user_folders(sets, tmp_path, capsys):
     assert [p.name for p in user.iterdir()] == ["chapter1.tex"]
 
 
+def test_robot_pose_is_the_study_robots_camera_mount(sets, tmp_path):
+    from sim.robot import RobotConfig
+
+    mount = RobotConfig()
+    assert _gen(tmp_path / "robot", "--pose", "robot") == 0
+    for d in read_index(tmp_path / "robot"):
+        T = np.asarray(read_frame(d).meta["T_world_cam"])
+        assert T[2, 3] == pytest.approx(mount.camera_z, abs=1e-9)
+        forward = T[:3, 2]  # OpenCV z axis in the world: looks down by camera_pitch
+        assert math.asin(-forward[2]) == pytest.approx(mount.camera_pitch, abs=1e-9)
+    heights = [np.asarray(read_frame(d).meta["T_world_cam"])[2, 3] for d in read_index(sets / "truth")]
+    assert len(set(heights)) == len(heights)  # the varied default draws a height per view
+    # the default keeps the gen_config.json of sets made before --pose, so they still resume
+    assert "pose" not in json.loads((sets / "truth" / "gen_config.json").read_text())
+    assert json.loads((tmp_path / "robot" / "gen_config.json").read_text())["pose"] == "robot"
+
+
 @pytest.mark.parametrize("bad,match", [(["--worlds", "nowhere"], "nowhere"), (["--sensor", "kinect9"], "kinect9"),
-                                       (["--seed", "5"], "seed"), (["--frames", "0"], "frames")])
+                                       (["--seed", "5"], "seed"), (["--frames", "0"], "frames"),
+                                       (["--pose", "robot", "--worlds", "glass_door,tabletop_glassware"],
+                                        "tabletop_glassware")])
 def test_bad_input_creates_nothing(tmp_path, capsys, bad, match):
     out = tmp_path / "parent" / "out"
     argv = ["gen-data", "--out", str(out), "--frames", "2", "--size", "96x64", *bad]

@@ -153,6 +153,24 @@ def test_finetune_starts_from_the_student_and_is_the_shipped_model(tmp_path):
             parse_config(d)
 
 
+def test_finetune_rehab_rehabilitates_its_own_dataset(tmp_path):
+    """finetune.rehab: the robot camera's sensor frames rehabilitated for the fine-tune alone."""
+    d = _tiny(tmp_path / "p")
+    d["data"]["robot"] = {"command": "gen-data", "args": {**GEN, "frames": 2, "label": "sensor", "pose": "robot",
+                                                          "seed": 1400000000}}
+    d["finetune"] = {"data": ["rehab", "synthetic"], "rehab": "robot", "train": {**TRAIN, "steps": 3}}
+    steps = {s.name: s for s in build_steps(parse_config(d), tmp_path)}
+    own = steps["rehab-finetune"]
+    assert own.deps == ["teacher", "data-robot"] and own.argv[0][own.argv[0].index("--tau") + 1] == "0.1"
+    assert steps["finetune"].train["data"][0] == str(own.folder / "data")
+    assert steps["student"].train["data"][0] == str(steps["rehab"].folder / "data")  # the student's is unchanged
+    for bad, match in (("nowhere", "finetune.rehab"), ("heldout", "also trained on")):
+        d["finetune"]["rehab"] = bad
+        d["eval"]["splits"] = ["heldout"]
+        with pytest.raises(ValueError, match=match):
+            parse_config(d)
+
+
 def test_child_runner_runs_a_command_and_logs_it(tmp_path):
     """The default runner: `optigeo ARGV` in a fresh interpreter, output appended to the log."""
     log = tmp_path / "step.log"

@@ -7,7 +7,7 @@ HELP = ("render a resumable dataset (RGB, label, clean truth, sensor depth, mask
 
 
 def add_arguments(parser) -> None:
-    from experiments.datagen.gen_data import DEFAULT_WORLDS, LABEL_TYPES, SEED_RANGES, GenConfig
+    from experiments.datagen.gen_data import DEFAULT_WORLDS, LABEL_TYPES, POSES, SEED_RANGES, GenConfig
 
     d = GenConfig()
     ranges = ", ".join(f"{k} {r.start}..{r.stop - 1}" for k, r in SEED_RANGES.items())
@@ -22,6 +22,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--label", default=d.label, choices=sorted(LABEL_TYPES),
                         help="what depth.npy holds: the rendered truth (label_type synthetic) or the "
                              "sensor's depth (label_type sensor); the truth is always kept as depth_truth.npy")
+    parser.add_argument("--pose", default=d.pose, choices=POSES,
+                        help="robot-view cameras: varied heights and pitch, or exactly the study robot's "
+                             "camera mount (for a metric model fine-tuned to it)")
 
 
 def run(args) -> int:
@@ -31,7 +34,7 @@ def run(args) -> int:
     w, h = parse_size(args.size)
     cfg = GenConfig(worlds=tuple(s.strip() for s in args.worlds.split(",") if s.strip()), frames=args.frames,
                     views_per_world=args.views_per_world, seed=args.seed, width=w, height=h, sensor=args.sensor,
-                    label=args.label)
+                    label=args.label, pose=args.pose)
     info = generate(cfg, args.out)
     print(f"dataset {args.out}: {info['frames']} frames {info['counts']}, label_type {info['label_type']}, "
           f"world seeds {info['world_seeds'][0]}..{info['world_seeds'][1]} ({info['split']})")

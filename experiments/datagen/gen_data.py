@@ -1,8 +1,11 @@
 """Training data from the simulator: frame-format datasets, resumable and atomic.
 
 Frames come in groups of `views_per_world` from one seeded world. Study scenes and
-the indoor generator are seen from robot-like poses (camera 0.25-0.40 m above the
-floor, facing glass more often than not); the tabletop generator from its own views.
+the indoor generator are seen from robot-like poses, facing glass more often than not:
+`pose="varied"` puts the camera 0.25-0.40 m above the floor with a little pitch, for a
+model not tied to one rig; `pose="robot"` exactly at the study robot's camera mount
+(`sim.robot.RobotConfig`), for a metric model fine-tuned to that camera. The tabletop
+generator is seen from its own views.
 Frame i's world seed and pose come from (base seed, i) alone, so any subset of a
 dataset can be regenerated bit for bit, and a rerun skips finished frames.
 
@@ -37,6 +40,7 @@ TRAINING_SEEDS = range(1_000_000_000, 1_500_000_000)  # world seeds of training 
 HELDOUT_SEEDS = range(1_500_000_000, 2_000_000_000)  # world seeds of held-out benchmark splits
 SEED_RANGES = {"train": TRAINING_SEEDS, "heldout": HELDOUT_SEEDS}
 LABEL_TYPES = {"truth": "synthetic", "sensor": "sensor"}  # --label -> the frames' label_type
+POSES = ("varied", "robot")
 COMMAND = "gen-data"
 ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json", "frames")
 
@@ -48,6 +52,8 @@ class GenConfig:
     label: "truth" (depth.npy = rendered truth) or "sensor" (depth.npy = the sensor's depth).
     seed: base world seed; group g uses world seed `seed + g`, all inside one of SEED_RANGES.
     sensor: a frame-based sensor preset (sim.sensors), simulated for every frame.
+    pose: "varied" (camera 0.25-0.40 m high, pitch ~ N(0, 0.08 rad)) or "robot" (the study
+        robot's camera height and pitch); robot-view worlds only.
     """
 
     worlds: tuple[str, ...] = DEFAULT_WORLDS
@@ -58,6 +64,7 @@ class GenConfig:
     height: int = 240
     sensor: str = "d435"
     label: str = "truth"
+    pose: str = "varied"
 
     def __post_init__(self):
         if not 1 <= self.frames <= 10_000_000:
@@ -68,6 +75,12 @@ class GenConfig:
             raise ValueError("worlds must name at least one world")
         if self.label not in LABEL_TYPES:
             raise ValueError(f"label={self.label!r}: expected one of {sorted(LABEL_TYPES)}")
+        if self.pose not in POSES:
+            raise ValueError(f"pose={self.pose!r}: expected one of {list(POSES)}")
+        fixed_view = [w for w in self.worlds if w not in ROBOT_VIEW_WORLDS]
+        if self.pose == "robot" and fixed_view:
+            raise ValueError(f"pose='robot' needs robot-view worlds ({', '.join(ROBOT_VIEW_WORLDS)}); "
+                             f"{', '.join(fixed_view)} are seen from their own views")
         seed_split(self.seed, self.groups)
 
     @property
@@ -96,10 +109,11 @@ def seed_split(seed: int, count: int = 1) -> str:
                      "away from every study and test seed")
 
 
-def _robot_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+def _robot_poses(world, n: int, rng: np.random.Generator, pose: str = "varied") -> list[np.ndarray]:
     """Camera poses of a robot standing in free space, mostly facing glass."""
     import mujoco
 
+    from sim.robot import RobotConfig
     from worlds.geometry import look_at
     from worlds.optics import CLASS_INDEX, geom_classes
     from worlds.static_map import footprint_map
@@ -113,27 +127,30 @@ def _robot_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]:
     mujoco.mj_forward(world.model, data)
     classes = geom_classes(world.model)
     targets = data.geom_xpos[np.isin(classes, [CLASS_INDEX["transparent"], CLASS_INDEX["mirror"]])]
+    mount = RobotConfig()
     poses = []
     for _ in range(n):
         k = rng.integers(len(rows))
         x = truth.origin[0] + (cols[k] + rng.uniform()) * truth.resolution
         y = truth.origin[1] + (rows[k] + rng.uniform()) * truth.resolution
-        z = rng.uniform(0.25, 0.40)
+        z = rng.uniform(0.25, 0.40)  # drawn for either pose, so both see the same places
         if len(targets) and rng.uniform() < 0.7:
             t = targets[rng.integers(len(targets))]
             yaw = math.atan2(t[1] - y, t[0] - x) + rng.normal(0.0, 0.35)
         else:
             yaw = rng.uniform(-math.pi, math.pi)
         pitch = rng.normal(0.0, 0.08)
+        if pose == "robot":
+            z, pitch = mount.camera_z, mount.camera_pitch
         eye = np.array([x, y, z])
         target = eye + np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)])
         poses.append(look_at(eye, target))
     return poses
 
 
-def _group_poses(world, name: str, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+def _group_poses(world, name: str, n: int, rng: np.random.Generator, pose: str) -> list[np.ndarray]:
     if name in ROBOT_VIEW_WORLDS:
-        return _robot_poses(world, n, rng)
+        return _robot_poses(world, n, rng, pose)
     views = list(world.views)
     return [views[i % len(views)] for i in range(n)]
 
@@ -199,7 +216,7 @@ def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
         world_seed = cfg.seed + g
         world = build_world(name, world_seed)
         rng = np.random.default_rng([cfg.seed, g])
-        poses = _group_poses(world, name, len(ids), rng)
+        poses = _group_poses(world, name, len(ids), rng, cfg.pose)
         data = mujoco.MjData(world.model)
         mujoco.mj_forward(world.model, data)
         renderer = MujocoRenderer(world.model, camera)
@@ -233,6 +250,8 @@ def _frame_name(i: int) -> str:
 def _jsonable(cfg: GenConfig) -> dict:
     d = asdict(cfg)
     d["worlds"] = list(cfg.worlds)
+    if cfg.pose == "varied":  # the sets made before `pose` existed keep resuming
+        del d["pose"]
     return d
 
 

@@ -41,7 +41,11 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
         info = read_json(steps[f"data-{name}"].folder / DATA_DIR / "dataset.json") or {}
         data[name] = {"command": spec["command"], "args": spec.get("args", {}), "frames": info.get("frames"),
                       "wall_s": records.get(f"data-{name}", {}).get("wall_s")}
-    rehab = read_json(steps["rehab"].folder / DATA_DIR / "dataset.json") or {}
+    def rehab(name: str, data: str) -> dict:
+        info = read_json(steps[name].folder / DATA_DIR / "dataset.json") or {}
+        return {"data": data, "frames": info.get("frames"), "failed": len(info.get("failed", [])),
+                "tau": cfg.rehab.get("tau", 0.1)}
+
     trained, export, ev = shipped(steps)
 
     def summary(split: str, model: str) -> dict | None:  # the sensor's rows are the pipeline eval's own
@@ -57,8 +61,8 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
         "pipeline": {"name": cfg.name, "command": command, "git": records.get(trained.name, {}).get("git"),
                      "config": cfg.source},
         "onnx": {"sha256": file_sha256(onnx), "bytes": onnx.stat().st_size, "export": cfg.export},
-        "data": data, "rehab": {"frames": rehab.get("frames"), "failed": len(rehab.get("failed", [])),
-                                "tau": cfg.rehab.get("tau", 0.1)},
+        "data": data, "rehab": rehab("rehab", cfg.rehab["data"]),
+        **({"rehab_finetune": rehab("rehab-finetune", cfg.finetune_rehab)} if cfg.finetune_rehab else {}),
         "teacher": _training(steps["teacher"], records.get("teacher")),
         "student": _training(steps["student"], records.get("student")),
         **({"finetune": _training(trained, records.get(trained.name))} if trained.name == "finetune" else {}),
@@ -95,8 +99,9 @@ def card_markdown(card: dict) -> str:
              *([f"| fine-tune | from the student, {card['finetune']['steps']} steps, {card['finetune']['wall_s']} s, "
                 f"final loss {card['finetune']['final_loss_mean_last_10']} |"] if "finetune" in card else []),
              f"| teacher | `{t['config']['model']}`, {t['steps']} steps, {t['wall_s']} s |",
-             f"| rehab | tau = {card['rehab']['tau']}, {card['rehab']['frames']} frames, {card['rehab']['failed']} "
-             "failed fits |", "", "## Data", "", "| dataset | command | frames | seed | wall (s) |",
+             *[f"| {name.replace('_', ' ')} | `{r.get('data', '')}` at tau = {r['tau']}, {r['frames']} frames, "
+               f"{r['failed']} failed fits |" for name, r in card.items() if name in ("rehab", "rehab_finetune")],
+             "", "## Data", "", "| dataset | command | frames | seed | wall (s) |",
              "|---|---|---:|---:|---:|"]
     for name, d in card["data"].items():
         lines.append(f"| {name} | {d['command']} | {d['frames']} | {d['args'].get('seed')} | {d['wall_s']} |")

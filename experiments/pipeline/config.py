@@ -5,7 +5,7 @@
      "teacher": {"data": ["<name>", ...], "data_weights": [..] | null, "train": {TrainConfig fields}},
      "rehab":   {"data": "<name>", "tau": 0.1, "tokens": null},
      "student": {"data": ["rehab" | "<name>", ...], "data_weights": [..] | null, "train": {...}},
-     "finetune": {"data": [...], "data_weights": [..] | null, "train": {...}},
+     "finetune": {"data": [...], "data_weights": [..] | null, "train": {...}, "rehab": "<name>"},
      "export":  {"tokens": 28, "aspect": 1.767},
      "eval":    {"splits": ["<name>", ...], "models": ["student", "teacher", "sensor"], "args": {...},
                  "external": {"<name>": "<dataset folder>"}},
@@ -28,9 +28,12 @@ along them on each split). `card` (optional): `check` names a small eval split w
 gen-data arguments and student metrics the model card records, for a test to regenerate.
 
 `finetune` (optional): the student trained further from its checkpoint (`TrainConfig.init`),
-e.g. for metric depth at the robot camera; same model and overrides as the student. It is
-exported and evaluated as `export-finetune` / `eval-finetune`, and it is the model the card
-describes and `--ship` copies; the ablation tables compare the students before it.
+e.g. for metric depth at the robot camera; same model and overrides as the student. Its
+`rehab` (optional) names a sensor-labelled dataset rehabilitated for it alone (step
+`rehab-finetune`, the pipeline's tau), e.g. frames from the robot's own camera mount; its
+"rehab" then means that dataset. It is exported and evaluated as `export-finetune` /
+`eval-finetune`, and it is the model the card describes and `--ship` copies; the ablation
+tables compare the students before it.
 
 `nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
 --nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
@@ -172,6 +175,7 @@ class PipelineConfig:
     threads: int = 2
     nproc_per_node: int = 1
     finetune: TrainSpec | None = None
+    finetune_rehab: str | None = None  # the dataset rehabilitated for the fine-tune alone (None: the student's)
     ablations: tuple[Ablation, ...] = ()
     label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
     report: tuple[dict, ...] = ()
@@ -218,9 +222,13 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     _check_flags("experiments.commands.rehab", args, f"{where}.rehab",
                  {"teacher": "t.pt", "data": "d", "out": "o", "threads": threads})
     student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
-    finetune = None
+    finetune, finetune_rehab = None, None
     if "finetune" in d:
-        finetune = _train_spec(d["finetune"], f"{where}.finetune", set(data) | {REHAB_NAME})
+        ft = dict(d["finetune"]) if isinstance(d["finetune"], dict) else d["finetune"]
+        finetune_rehab = ft.pop("rehab", None) if isinstance(ft, dict) else None
+        if finetune_rehab is not None and finetune_rehab not in data:
+            raise ValueError(f"{where}.finetune.rehab: must name one of {sorted(data)}")
+        finetune = _train_spec(ft, f"{where}.finetune", set(data) | {REHAB_NAME})
         same = ("model", "model_overrides")
         if any(finetune.train.get(k) != student.train.get(k) for k in same):
             raise ValueError(f"{where}.finetune.train: {list(same)} must be the student's (it starts from its weights)")
@@ -246,8 +254,8 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
                                 or quality["data"] not in data):
         raise ValueError(f"{where}.label_quality: expected {{\"data\": one of {sorted(data)}}}")
     quality = None if quality is None else quality["data"]
-    trained = set(teacher.data) | {rehab["data"]} | {n for s in (student, finetune, *(a.student for a in ablations))
-                                                     if s is not None for n in s.data}
+    stages = (student, finetune, *(a.student for a in ablations))
+    trained = set(teacher.data) | {rehab["data"], finetune_rehab} | {n for s in stages if s is not None for n in s.data}
     overlap = sorted((set(splits) | {quality} - {None}) & trained)
     if overlap:
         raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality) and also trained on; "
@@ -259,7 +267,7 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
                           {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
                            **({"external": dict(external)} if external else {})},
-                          threads, procs, finetune, ablations, quality, tables, dict(card), source=d)
+                          threads, procs, finetune, finetune_rehab, ablations, quality, tables, dict(card), source=d)
 
 
 def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:

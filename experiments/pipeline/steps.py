@@ -132,7 +132,10 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
     eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
               {**METRIC_AS_IS, "teacher": own_tokens(cfg.teacher)})
     if cfg.finetune is not None:
-        tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, init=student))
+        tuned_rehab = "rehab"
+        if cfg.finetune_rehab is not None:
+            tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
+        tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, tuned_rehab, init=student))
         eval_step("eval-finetune", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
                   ["export-finetune"], METRIC_AS_IS)
     for a in cfg.ablations:
