@@ -143,6 +143,7 @@ def test_killed_study_resumes_to_the_same_results(tmp_path):
     (["--scenes", "glass_door,glass_door"], "more than once"),
     (["--sources", "oracle,oracle"], "more than once"),
     (["--sources", "student,student:models/optigeo-student.onnx"], "the same source"),
+    (["--sources", "student-aligned,student-aligned:models/optigeo-student.onnx"], "the same source"),
     (["--nav-profile", "nav9"], "--nav-profile"),
     (["--nav-set", "no_such_param=1"], "--nav-set"),
     (["--nav-set", "xy_goal_tolerance=-1"], "xy_goal_tolerance"),
@@ -307,3 +308,14 @@ def test_compare_finds_every_changed_trial(tmp_path, capsys):
     first = tmp_path / "first.jsonl"
     first.write_text(shipped.read_text().splitlines()[0] + "\n")
     assert compare([str(first), str(shipped)]) == 1 and compare([str(first), str(shipped), "--subset"]) == 0
+
+
+def test_one_model_as_is_and_aligned_are_two_sources(monkeypatch):
+    """`student` and `student-aligned` of the same file are the metric and the sensor-anchored
+    rows of one study; the same file twice under one name is refused above."""
+    from experiments.study.setup import validate
+
+    monkeypatch.chdir(ROOT)
+    ids = validate(StudyConfig(scenes=("glass_door",), sources=("student", "student-aligned"), trials=1))
+    assert set(ids) == {"student", "student-aligned"}
+    assert ids["student"]["sha256"] == ids["student-aligned"]["sha256"]

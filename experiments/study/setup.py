@@ -17,7 +17,7 @@ from experiments.datagen.gen_targeted import TargetedConfig
 from experiments.study.formats import upgrade_setup
 from experiments.study.trial import policy_loader_for, trial_seed
 from optigeo.atomic import file_sha256
-from planners.depth_sources import make_depth_source, parse_model_spec, source_identity
+from planners.depth_sources import ALIGNED_STUDENT, make_depth_source, parse_model_spec, source_identity
 from worlds.registry import WORLDS
 
 if TYPE_CHECKING:
@@ -35,7 +35,9 @@ def validate(cfg: StudyConfig, loader=None) -> dict:
     seen: dict = {}
     for source in cfg.sources:
         m = parse_model_spec(source)
-        key = (m.kind, os.path.realpath(m.target) if m.kind in ("onnx", "checkpoint") else m.target)
+        # one model file aligned to the sensor (student-aligned:) and as is is two sources
+        key = (m.kind, os.path.realpath(m.target) if m.kind in ("onnx", "checkpoint") else m.target,
+               m.name == ALIGNED_STUDENT)
         if key in seen:
             raise ValueError(f"sources: {seen[key]!r} and {source!r} are the same source; give it once")
         seen[key] = source
