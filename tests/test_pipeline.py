@@ -263,7 +263,7 @@ def test_progress_report_shows_what_is_done_and_runs_nothing(tmp_path, capsys):
     assert main(["pipeline", "--config", str(_write(tmp_path, d)), "--report"]) == 0
     assert f"1 of {len(steps)} steps done" in capsys.readouterr().out
     report = (tmp_path / "p" / "report.md").read_text()
-    assert f"in progress: 1 of {len(steps)} steps done, 12.5 s of step wall time" in report
+    assert f"in progress: 1 of {len(steps)} steps done, 12.5 s (0.0 h) of step wall time; `--report`" in report
     assert f"| {first.name} | done | 12.5 |" in report and "| teacher | not run | - |" in report
     assert sorted(p.name for p in (tmp_path / "p").iterdir() if not p.name.startswith(".")) == \
         sorted([first.folder.name, "report.md"])  # nothing ran, no tau plot without results

@@ -158,9 +158,12 @@ def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path:
 
 
 def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path) -> str:
-    done = sum(r["status"] != "not run" for r in result["steps"])
-    run = (f"in progress: {done} of {len(result['steps'])} steps done, {result['wall_s']} s of step wall time"
-           if result.get("partial") else f"this run {result['wall_s']} s")
+    finished = [r for r in result["steps"] if r["status"] != "not run"]
+    total = sum(r["wall_s"] for r in finished)
+    steps_wall = f"{total:,.1f} s ({total / 3600:.1f} h) of step wall time"
+    run = (f"{'in progress: ' if result.get('partial') else ''}{len(finished)} of {len(result['steps'])} steps "
+           f"done, {steps_wall}" + ("; `--report`, nothing ran" if result.get("progress") else
+                                   f"; this run {result['wall_s']} s"))
     lines = [f"# Pipeline `{result['name']}`", "", f"Commit `{result['git']}`; {run}.", "",
              "Wall (s) is a step's last run: a step resumed after an interruption counts only the part after it.",
              "", "| step | status | wall (s) | key |", "|---|---|---:|---|"]

@@ -158,7 +158,7 @@ def write_progress_report(cfg: PipelineConfig) -> tuple[Path, int, int]:
                        {"name": step.name, "status": "not run", "wall_s": "-", "key": step.key})
     finished = [r for r in records if r["status"] == "done"]
     result = {"name": cfg.name, "config": cfg.source, "git": git_commit(), "steps": records,
-              "wall_s": round(sum(r["wall_s"] for r in finished), 1), "partial": len(finished) < len(records)}
+              "progress": True, "partial": len(finished) < len(records)}
     if {s.name for s in shipped(by_name)} <= {r["name"] for r in finished}:
         write_card(cfg, by_name, {r["name"]: r for r in finished}, _command(cfg))
     path = out / "report.md"
