@@ -351,3 +351,17 @@ def test_verify_card_reproduces_and_catches_a_changed_metric(tmp_path, ramp_onnx
     card.write_text(json.dumps({"check": {"gen_data": gen, "eval_args": {}, "summary": summary}}))
     bad = verify_card(card, onnx, tmp_path / "v2", run_inline)
     assert len(bad) == 1 and bad[0].startswith("all.abs_rel: card")
+
+
+def test_report_says_whether_the_student_beats_the_sensor(tmp_path):
+    from experiments.pipeline.report import _against_sensor
+    from experiments.pipeline.steps import Step
+
+    ev = Step("eval", "eval", {"splits": ["glass", "tabletop"], "models": ["student", "sensor"]}, [])
+    ev.folder = tmp_path
+    for split, student, sensor in (("glass", 0.47, 0.83), ("tabletop", 0.54, 0.13)):
+        for model, v in (("student", student), ("sensor", sensor)):
+            (tmp_path / f"{split}__{model}.json").write_text(json.dumps({"summary": {"transparent": {"abs_rel": v}}}))
+    lines = "\n".join(_against_sensor(ev))
+    assert "**glass**: transparent AbsRel student 0.4700, raw sensor 0.8300 (0.57x): the student beats" in lines
+    assert "**tabletop**: transparent AbsRel student 0.5400, raw sensor 0.1300 (4.15x): the student does NOT" in lines

@@ -175,6 +175,7 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
         lines += _quality_rows(f"Held-out glass scenes ({cfg.label_quality}), rehabilitated only to be scored",
                                quality)
     lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
+    lines += _against_sensor(steps["eval"])
     if "eval-finetune" in steps:
         lines += _eval_table(steps["eval-finetune"],
                              "The fine-tuned student (the model the card describes and --ship copies)")
@@ -185,6 +186,22 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
     if tau_plot(cfg, evals, quality, out / TAU_PLOT):
         lines += [f"![transparent AbsRel against tau]({TAU_PLOT})", ""]
     return "\n".join(lines) + "\n"
+
+
+def _against_sensor(ev: Step) -> list[str]:
+    """Per split: does the student beat the raw sensor depth on transparent pixels?"""
+    def transparent(split: str, model: str):
+        res = read_json(ev.folder / f"{split}__{model}.json")
+        return ((res or {}).get("summary", {}).get("transparent") or {}).get("abs_rel")
+
+    lines = []
+    for split in eval_names(ev.params):
+        student, sensor = transparent(split, "student"), transparent(split, "sensor")
+        if student is not None and sensor:
+            verdict = "beats the sensor" if student < sensor else "does NOT beat the sensor"
+            lines.append(f"- **{split}**: transparent AbsRel student {student:.4f}, raw sensor {sensor:.4f} "
+                         f"({student / sensor:.2f}x): the student {verdict}")
+    return ["### The student against the raw sensor depth", "", *lines, ""] if lines else []
 
 
 def _eval_table(ev: Step, title: str) -> list[str]:
