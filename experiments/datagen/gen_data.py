@@ -109,7 +109,7 @@ def seed_split(seed: int, count: int = 1) -> str:
                      "away from every study and test seed")
 
 
-def _robot_poses(world, n: int, rng: np.random.Generator, pose: str = "varied") -> list[np.ndarray]:
+def _robot_poses(world, n: int, rng: np.random.Generator, pose: str) -> list[np.ndarray]:
     """Camera poses of a robot standing in free space, mostly facing glass."""
     import mujoco
 

@@ -224,11 +224,12 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
     finetune, finetune_rehab = None, None
     if "finetune" in d:
-        ft = dict(d["finetune"]) if isinstance(d["finetune"], dict) else d["finetune"]
-        finetune_rehab = ft.pop("rehab", None) if isinstance(ft, dict) else None
+        ft = d["finetune"] if isinstance(d["finetune"], dict) else {}
+        finetune_rehab = ft.get("rehab")
         if finetune_rehab is not None and finetune_rehab not in data:
             raise ValueError(f"{where}.finetune.rehab: must name one of {sorted(data)}")
-        finetune = _train_spec(ft, f"{where}.finetune", set(data) | {REHAB_NAME})
+        finetune = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, f"{where}.finetune",
+                               set(data) | {REHAB_NAME})
         same = ("model", "model_overrides")
         if any(finetune.train.get(k) != student.train.get(k) for k in same):
             raise ValueError(f"{where}.finetune.train: {list(same)} must be the student's (it starts from its weights)")
