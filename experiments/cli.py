@@ -41,6 +41,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "train": "experiments.commands.train",
     "export": "experiments.commands.export",
     "eval": "experiments.commands.eval",
+    "nav-check": "experiments.commands.nav_check",
     "rehab": "experiments.commands.rehab",
     "pipeline": "experiments.commands.pipeline",
     "rl": "experiments.commands.rl",

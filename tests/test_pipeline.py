@@ -48,13 +48,14 @@ TINY = {
     "eval": {"splits": ["heldout"], "models": ["student", "teacher", "sensor"], "args": {"tokens": 24}},
     "ablations": {"base": {"label": "Base", "student_data": ["real", "synthetic"]}, "refine": {"tau": 0.0}},
     "label_quality": {"data": "heldout_sensor"},
+    "nav_check": {"data": "heldout"},
     "card": {"check": "heldout"},
     "report": [{"title": "Rehab ablation", "rows": ["base", "refine", "student"], "check": "ordered",
                 "paper": "Base > +Refine > +Trim+Refine"}],
 }
 MAIN = ["teacher", "rehab", "student", "export", "eval"]
 ABLATION_STEPS = ["student-base", "export-base", "eval-base", "rehab-tau0", "student-refine", "export-refine",
-                  "eval-refine", "quality-tau0.1", "quality-tau0"]
+                  "eval-refine", "quality-tau0.1", "quality-tau0", "nav-check"]
 
 
 def _write(folder: Path, d: dict) -> Path:
@@ -91,6 +92,7 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     report = (out / "report.md").read_text()
     assert "| rehabilitated | transparent |" in report and "| heldout | sensor | all |" in report
     assert "### Rehab ablation" in report and "(tau.png)" in report
+    assert "## Navigation check on `heldout`" in report and "| raw sensor depth | 0." in report
     assert "| Base | all |" in report or "not all rows evaluated yet" in report  # two steps may teach nothing
     assert (out / "tau.png").stat().st_size > 1000
     assert "--tau 0.0" in " ".join(next(s for s in rec["steps"] if s["name"] == "rehab-tau0")["commands"])
@@ -110,6 +112,7 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     card = json.loads(next(out.glob("export-*/card.json")).read_text())
     assert card["data"]["real"]["frames"] == 4 and card["check"]["gen_data"]["seed"] == 1500000000
     assert card["onnx"]["bytes"] > 0 and "optigeo pipeline" in card["pipeline"]["command"]
+    assert 0 <= card["nav_check"]["sensor"]["phantom"] <= 1 and card["nav_check"]["student"]["floor_px"] > 0
     shipped = tmp_path / "models"
     assert main(["pipeline", "--config", str(_write(tmp_path, _tiny(out))), "--ship", str(shipped)]) == 0
     assert sorted(p.name for p in shipped.iterdir()) == ["README.md", "optigeo-student.card.json",
@@ -133,7 +136,7 @@ def test_tiny_pipeline_end_to_end_then_cached(tmp_path):
     todo = [s.name for s in build_steps(cfg, out.resolve()) if s.done() is None]
     # (the ablation students share its training settings)
     assert todo == ["student", "export", "eval", "student-base", "export-base", "eval-base", "student-refine",
-                    "export-refine", "eval-refine"]
+                    "export-refine", "eval-refine", "nav-check"]
 
 
 def test_finetune_starts_from_the_student_and_is_the_shipped_model(tmp_path):
@@ -286,6 +289,8 @@ def test_progress_report_shows_what_is_done_and_runs_nothing(tmp_path, capsys):
     (lambda d: d["ablations"].update(x={"label": "only a label"}), "one change"),
     (lambda d: d["ablations"].update(x={"student_data": ["heldout"]}), "held out"),
     (lambda d: d.update(label_quality={"data": "real"}), "held out"),
+    (lambda d: d.update(nav_check={"data": "real"}), "held out"),
+    (lambda d: d.update(nav_check={"data": "synthetic"}), "nav_check"),
     (lambda d: d["report"][0].update(rows=["nope"]), "report[0].rows"),
     (lambda d: d["report"][0].update(check="best:base2"), "check"),
 ])

@@ -56,6 +56,10 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
                for s in eval_names(steps["eval"].params)}
     onnx = export.folder / ONNX
     check = cfg.card.get("check")
+    nav = steps.get("nav-check")
+    nav_check = None if nav is None else {
+        "data": nav.params["data"],
+        **{m: (read_json(nav.folder / f"{m}.json") or {}).get("summary") for m in ("sensor", trained.name)}}
     return {
         "model": cfg.student.train["model"], "model_overrides": cfg.student.train.get("model_overrides", {}),
         "pipeline": {"name": cfg.name, "command": command, "git": records.get(trained.name, {}).get("git"),
@@ -66,7 +70,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
         "teacher": _training(steps["teacher"], records.get("teacher")),
         "student": _training(steps["student"], records.get("student")),
         **({"finetune": _training(trained, records.get(trained.name))} if trained.name == "finetune" else {}),
-        "eval_args": cfg.eval["args"], "metrics": metrics,
+        "eval_args": cfg.eval["args"], "metrics": metrics, **({"nav_check": nav_check} if nav_check else {}),
         "check": None if check is None else {"split": check, "gen_data": cfg.data[check]["args"],
                                              "eval_args": cfg.eval["args"],
                                              "summary": (metrics.get(check) or {}).get("student")},
@@ -111,6 +115,15 @@ def card_markdown(card: dict) -> str:
     for split, models in card["metrics"].items():
         for model, summary in models.items():
             lines += [f"### {split} / {model}", "", *_table(summary), ""]
+    nav = card.get("nav_check")
+    if nav:
+        lines += [f"## Navigation check (`optigeo nav-check` on {nav['data']}: the costmap's marking rule)", "",
+                  "| model | phantom floor marks | obstacle recall | glass recall |", "|---|---:|---:|---:|"]
+        for model, s in nav.items():
+            if model != "data" and s:
+                lines.append(f"| {model} | {s['phantom']:.4f} | {s['recall']:.4f} | "
+                             f"{'-' if s['glass_recall'] is None else format(s['glass_recall'], '.4f')} |")
+        lines.append("")
     return "\n".join(lines) + "\n"
 
 

@@ -11,6 +11,7 @@
                  "external": {"<name>": "<dataset folder>"}},
      "ablations": {"<name>": {"label": "...", "tau": 0.0, "student_data": [...], "data_weights": [...]}},
      "label_quality": {"data": "<name>"},
+     "nav_check": {"data": "<name>"},
      "card": {"check": "<eval split>"},
      "report": [{"title": "...", "rows": ["base", "student", ...], "check": "ordered" | "best:<row>" | "none",
                  "paper": "the paper's direction of effect"}]}
@@ -26,6 +27,9 @@ of report.md, rows named by ablation (or "student", the pipeline's own), listed 
 first when `check` is "ordered" (the report says whether transparent AbsRel falls
 along them on each split). `card` (optional): `check` names a small eval split whose
 gen-data arguments and student metrics the model card records, for a test to regenerate.
+`nav_check` (optional): a held-out gen-data dataset on which step `nav-check` runs
+`optigeo nav-check` (the costmap's marking rule, open loop) for the sensor and every
+exported student; the report and the card show its rates.
 
 `finetune` (optional): the student trained further from its checkpoint (`TrainConfig.init`),
 e.g. for metric depth at the robot camera; same model and overrides as the student. Its
@@ -56,7 +60,7 @@ DATA_COMMANDS = {"gen-data": "experiments.commands.gen_data", "gen-targeted": "e
 EVAL_MODELS = ("student", "student-metric", "teacher", "sensor")  # student-metric: the student, not aligned
 REHAB_NAME = "rehab"  # the student's name for the rehabilitated dataset
 SECTIONS = ("name", "out", "threads", "data", "teacher", "rehab", "student", "export", "eval")
-OPTIONAL = ("threads", "nproc_per_node", "finetune", "ablations", "label_quality", "report", "card")
+OPTIONAL = ("threads", "nproc_per_node", "finetune", "ablations", "label_quality", "nav_check", "report", "card")
 REPORT_FIELDS = ("title", "rows", "check", "paper")
 ABLATION_FIELDS = ("label", "tau", "student_data", "data_weights")
 MAIN_STUDENT = "student"  # the ablation tables' name for the pipeline's own student
@@ -178,6 +182,7 @@ class PipelineConfig:
     finetune_rehab: str | None = None  # the dataset rehabilitated for the fine-tune alone (None: the student's)
     ablations: tuple[Ablation, ...] = ()
     label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
+    nav_check: str | None = None  # a held-out gen-data dataset for `optigeo nav-check`
     report: tuple[dict, ...] = ()
     card: dict = field(default_factory=dict)
     path: str = ""  # the file it was read from (the command in the model card)
@@ -255,11 +260,18 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
                                 or quality["data"] not in data):
         raise ValueError(f"{where}.label_quality: expected {{\"data\": one of {sorted(data)}}}")
     quality = None if quality is None else quality["data"]
+    nav = d.get("nav_check")
+    if nav is not None and (not isinstance(nav, dict) or set(nav) != {"data"} or nav["data"] not in data
+                            or data[nav["data"]]["command"] != "gen-data"):
+        raise ValueError(f"{where}.nav_check: expected {{\"data\": one of the gen-data datasets}} "
+                         "(its frames carry the camera pose)")
+    nav = None if nav is None else nav["data"]
     stages = (student, finetune, *(a.student for a in ablations))
     trained = set(teacher.data) | {rehab["data"], finetune_rehab} | {n for s in stages if s is not None for n in s.data}
-    overlap = sorted((set(splits) | {quality} - {None}) & trained)
+    overlap = sorted((set(splits) | {quality, nav} - {None}) & trained)
     if overlap:
-        raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality) and also trained on; "
+        raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality / nav_check) and also "
+                         "trained on; "
                          "held-out splits must stay held out")
     tables = _report(d.get("report", []), f"{where}.report", {MAIN_STUDENT, *(a.name for a in ablations)})
     card = d.get("card", {})
@@ -268,7 +280,8 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
                           {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
                            **({"external": dict(external)} if external else {})},
-                          threads, procs, finetune, finetune_rehab, ablations, quality, tables, dict(card), source=d)
+                          threads, procs, finetune, finetune_rehab, ablations, quality, nav, tables, dict(card),
+                          source=d)
 
 
 def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:

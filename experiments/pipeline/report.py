@@ -179,6 +179,9 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
     if "eval-finetune" in steps:
         lines += _eval_table(steps["eval-finetune"],
                              "The fine-tuned student (the model the card describes and --ship copies)")
+    if "nav-check" in steps:
+        lines += nav_table(steps["nav-check"], {"sensor": "raw sensor depth", "finetune": "the fine-tuned student",
+                                                **_labels(cfg)})
     evals = student_evals(cfg, steps)
     if cfg.report:
         lines += ["## Ablations (scale-shift aligned, transparent AbsRel decides the check)", ""]
@@ -202,6 +205,22 @@ def _against_sensor(ev: Step) -> list[str]:
             lines.append(f"- **{split}**: transparent AbsRel student {student:.4f}, raw sensor {sensor:.4f} "
                          f"({student / sensor:.2f}x): the student {verdict}")
     return ["### The student against the raw sensor depth", "", *lines, ""] if lines else []
+
+
+def nav_table(nav: Step, labels: dict[str, str]) -> list[str]:
+    """The nav-check rates of every model checked so far."""
+    lines = [f"## Navigation check on `{nav.params['data']}` (`optigeo nav-check`: the costmap's marking rule, "
+             "open loop)", "",
+             "phantom: floor pixels whose point would mark an obstacle; recall: obstacle pixels marked within "
+             "0.2 m of the truth. The sensor marks no floor; a student must not either before it can drive.", "",
+             "| model | phantom | recall | glass recall |", "|---|---:|---:|---:|"]
+    for name in nav.params["models"]:
+        got = read_json(nav.folder / f"{name}.json")
+        if got is not None:
+            s = got["summary"]
+            lines.append(f"| {labels.get(name, name)} | {_fmt(s['phantom'])} | {_fmt(s['recall'])} "
+                         f"| {_fmt(s['glass_recall'])} |")
+    return lines + [""]
 
 
 def _eval_table(ev: Step, title: str) -> list[str]:

@@ -1,5 +1,6 @@
 """The pipeline's steps: data -> teacher -> rehab -> student -> export -> eval, then
-the ablations (rehab at another tau -> student -> eval) and the label-quality rehabs.
+the ablations (rehab at another tau -> student -> eval), the label-quality rehabs and
+the navigation check of every exported student.
 
 A step is a name, its parameters, the steps it reads, and the `optigeo` commands
 that make its outputs inside its folder (a dataset in `data/`, a training run in
@@ -17,7 +18,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from experiments.pipeline.config import REHAB_NAME, PipelineConfig, TrainSpec, flag_args
+from experiments.pipeline.config import MAIN_STUDENT, REHAB_NAME, PipelineConfig, TrainSpec, flag_args
 
 DONE_FILE = "stage.json"
 RUN_DIR = "run"  # a training step's TrainConfig.out inside its folder
@@ -110,6 +111,7 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         return onnx
 
     onnx = export_step("export", student)
+    exported = {MAIN_STUDENT: ("export", onnx)}  # name -> (export step, ONNX), for the nav check
     models = {"student": onnx, "student-metric": onnx, "teacher": teacher_ckpt, "sensor": "sensor"}
 
     folders = {**{s: dataset_folder(s) for s in cfg.eval["splits"]},
@@ -136,6 +138,7 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         if cfg.finetune_rehab is not None:
             tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
         tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, tuned_rehab, init=student))
+        exported["finetune"] = ("export-finetune", tuned)
         eval_step("eval-finetune", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
                   ["export-finetune"], METRIC_AS_IS)
     for a in cfg.ablations:
@@ -144,11 +147,17 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
             rehab_step(rehab_name, cfg.rehab["data"], a.tau)
         # exported and evaluated as the pipeline's student is (and ready for the study)
         train_step(f"student-{a.name}", a.student, rehab_name)
-        eval_step(f"eval-{a.name}", {"student": export_step(f"export-{a.name}", steps[f"student-{a.name}"])},
-                  [f"export-{a.name}"], {})
+        exported[a.name] = (f"export-{a.name}", export_step(f"export-{a.name}", steps[f"student-{a.name}"]))
+        eval_step(f"eval-{a.name}", {"student": exported[a.name][1]}, [f"export-{a.name}"], {})
     if cfg.label_quality is not None:
         for tau in cfg.taus():
             rehab_step(f"quality-tau{tau:g}", cfg.label_quality, tau)
+    if cfg.nav_check is not None:
+        nav = add(Step("nav-check", "eval", {"data": cfg.nav_check, "models": ["sensor", *exported]},
+                       [_data_name(cfg.nav_check), *(e for e, _ in exported.values())]))
+        nav.argv = [["nav-check", "--model", model, "--data", dataset_folder(cfg.nav_check),
+                     "--json", str(nav.folder / f"{name}.json"), "--threads", str(cfg.threads), "--force"]
+                    for name, model in [("sensor", "sensor"), *((n, o) for n, (_, o) in exported.items())]]
     for name, spec in cfg.data.items():
         step = steps[_data_name(name)]
         step.argv = [[spec["command"], "--out", str(step.folder / DATA_DIR), *flag_args(spec.get("args", {}))]]
