@@ -55,12 +55,15 @@ def test_glass_recall_counts_the_transparent_obstacle_pixels():
     assert r["glass_recall"] == 0.0 and 0.4 < r["recall"] < 0.6
 
 
-def make_set(root, sensor_scale: float, pose: bool = True, n: int = 2):
+def make_set(root, sensor_scale: float, pose: bool = True, n: int = 2, label_scale: float | None = None):
+    """Frames of floor_and_wall; label_scale: the label is the truth scaled (kept beside it)."""
     depth, _ = floor_and_wall()
     for i in range(n):
         rgb = np.random.default_rng(i).integers(0, 256, (H, W, 3), dtype=np.uint8)
-        frames.write_frame(root / f"f{i}", rgb, depth, K, {"label_type": "synthetic", "world": "glass_door"},
-                           sensor_depth=depth * sensor_scale, T_world_cam=T if pose else None)
+        label = depth if label_scale is None else depth * label_scale
+        frames.write_frame(root / f"f{i}", rgb, label, K, {"label_type": "synthetic", "world": "glass_door"},
+                           sensor_depth=depth * sensor_scale, T_world_cam=T if pose else None,
+                           depth_truth=None if label_scale is None else depth)
     (root / "index.txt").write_text("".join(f"f{i}\n" for i in range(n)))
     return root
 
@@ -75,6 +78,15 @@ def test_cli_scores_the_sensor(tmp_path, capsys, scale, phantom):
     result = json.loads(out.read_text())
     assert result["config"]["frames"] == 2 and result["summary"]["floor_px"] > 0
     assert list(result["worlds"]) == ["glass_door"]
+
+
+def test_label_is_judged_against_the_truth_beside_it(tmp_path, capsys):
+    data = make_set(tmp_path / "rehab", 1.0, label_scale=0.7)
+    assert main(["nav-check", "--model", "label", "--data", str(data)]) == 0
+    assert capsys.readouterr().out.splitlines()[2].split()[:2] == ["all", "1.0000"]
+    truth_labelled = make_set(tmp_path / "truth", 1.0)
+    assert main(["nav-check", "--model", "label", "--data", str(truth_labelled)]) == 2
+    assert "depth_truth.npy" in capsys.readouterr().err
 
 
 def test_bad_input_names_the_problem(tmp_path, capsys):

@@ -16,7 +16,9 @@ obstacle_max_range):
 - glass recall: the same on the transparent pixels.
 
 Rates pool pixels over frames; `worlds` gives them per world. M is any `optigeo
-eval` model spec (sensor, M.onnx, student[:M.onnx], custom:...).
+eval` model spec (sensor, M.onnx, student[:M.onnx], custom:...), or `label`: the
+dataset's own label (depth.npy) against its clean truth (depth_truth.npy), to judge
+training labels (a sensor-labelled or rehabilitated set) by the same rule.
 """
 
 from __future__ import annotations
@@ -30,10 +32,12 @@ HELP = "open-loop check of a depth source by the costmap's marking rule: phantom
 FLOOR_Z = 0.02  # m: a ground-truth point this low is floor
 HIT_TOL = 0.20  # m: horizontal distance of a marked point to its true point that still counts as a hit
 RATES = ("phantom", "recall", "glass_recall")
+LABEL = "label"  # --model label: the dataset's own label is the prediction
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", required=True, help="sensor | M.onnx | student[:M.onnx] | custom:M.onnx | C.pt")
+    parser.add_argument("--model", required=True,
+                        help="sensor | label | M.onnx | student[:M.onnx] | custom:M.onnx | C.pt")
     parser.add_argument("--data", required=True, help="gen-data dataset folder (frames with T_world_cam)")
     parser.add_argument("--threads", type=int, default=1, help="inference threads (default 1)")
     parser.add_argument("--limit", type=int, default=None, help="check only the first N frames")
@@ -101,7 +105,7 @@ def check(model: str, data: str, threads: int = 1, limit: int | None = None) -> 
         raise ValueError(f"--data {data}: not a gen-data dataset (no index.txt); nav-check needs frames "
                          "with their camera pose T_world_cam")
     cfg = CostmapConfig()
-    predict, _ = make_predictor(model, 1000, threads)
+    predict = (lambda s: (s.depth, "metric")) if model == LABEL else make_predictor(model, 1000, threads)[0]
     paths = frames.read_index(root)[:limit]
     per_frame, per_world = {}, {}
     total = dict.fromkeys(("floor_px", "phantom_px", "obstacle_px", "hit_px", "glass_px", "glass_hit_px"), 0)
@@ -114,6 +118,9 @@ def check(model: str, data: str, threads: int = 1, limit: int | None = None) -> 
                    rec.sensor_depth, rec.masks)
         pred, _ = predict(s)
         truth = rec.depth if rec.depth_truth is None else rec.depth_truth  # a sensor label is not the truth
+        if model == LABEL and rec.depth_truth is None:
+            raise ValueError(f"{path}: --model label needs the clean truth beside the label (depth_truth.npy); "
+                             "this frame's label is the truth")
         c = frame_counts(np.asarray(pred, np.float32), truth, rec.K, np.asarray(pose, np.float64),
                          rec.masks.get("transparent"), cfg)
         per_frame[path.name] = c
