@@ -5,6 +5,8 @@ Specs (`parse_model_spec`, the one parser of model specs; `optigeo eval --model`
 uses it too):
   "sensor"                    the simulated/real sensor's depth as is
   "oracle"                    ground truth (+inf / non-finite -> 0)
+  "oracle:scale=<s>"          ground truth times s: a model whose metric scale is off by s
+                              (what scale error the stack tolerates; s in [0.1, 10])
   "student"                   the shipped student, models/optigeo-student.onnx
   "student:<model.onnx>"      an OptiGeo ONNX model via optigeo.runtime.OnnxDepthModel
   "student-aligned[:<model.onnx>]"  the same, its output aligned to the sensor even when
@@ -73,7 +75,7 @@ class ModelSpec:
     text: str = ""  # the spec as given (errors name it)
 
 
-SPEC_FORMS = ("sensor", "oracle", "student[:MODEL.onnx]", "student-aligned[:MODEL.onnx]", "custom:MODEL.onnx",
+SPEC_FORMS = ("sensor", "oracle", "oracle:scale=S", "student[:MODEL.onnx]", "student-aligned[:MODEL.onnx]", "custom:MODEL.onnx",
               "custom:MODULE:CALLABLE", "MODEL.onnx", "CHECKPOINT.pt")
 ALIGNED_STUDENT = "student-aligned"  # aligns even a metric output to the sensor
 
@@ -102,6 +104,8 @@ def parse_model_spec(spec: str) -> ModelSpec:
 
 def _parse(text: str) -> ModelSpec:
     name, sep, arg = text.partition(":")
+    if name == "oracle" and sep:
+        return ModelSpec(name, name, _oracle_scale(arg, text))
     if name in ("sensor", "oracle"):
         if sep:
             raise ValueError(f"depth source {name!r} takes no argument, got {text!r}")
@@ -125,6 +129,17 @@ def _parse(text: str) -> ModelSpec:
     if text.endswith((".onnx", ".pt", ".pth")):
         return _model_file(text, "custom", text)
     raise ValueError(f"depth source {name!r} is unknown; valid: {', '.join(SPEC_FORMS)}")
+
+
+def _oracle_scale(arg: str, text: str) -> str:
+    key, eq, value = arg.partition("=")
+    try:
+        scale = float(value) if key == "scale" and eq else None
+    except ValueError:
+        scale = None
+    if scale is None or not 0.1 <= scale <= 10.0:
+        raise ValueError(f"depth source {text!r}: expected 'oracle:scale=S' with S a number in [0.1, 10]")
+    return repr(scale)
 
 
 def _module_file(module: str, target: str) -> str:
@@ -209,14 +224,18 @@ class SensorDepth:
 
 
 class OracleDepth:
-    """Ground-truth depth with +inf (no surface) mapped to 0."""
+    """Ground-truth depth with +inf (no surface) mapped to 0, times `scale` (1 = the truth)."""
 
     name, output = "oracle", "metric"
+
+    def __init__(self, scale: float = 1.0) -> None:
+        self.scale = np.float32(scale)
 
     def __call__(self, obs: Obs) -> np.ndarray:
         if obs.gt_depth is None:
             raise ValueError("oracle depth source: obs.gt_depth is None (ground truth not rendered)")
-        return _unknown_to_zero(obs.gt_depth)
+        depth = _unknown_to_zero(obs.gt_depth)
+        return depth if self.scale == 1 else depth * self.scale
 
 
 class AlignedDepth:
@@ -355,7 +374,7 @@ def _checkpoint(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:
 
 SOURCES: dict[str, Callable[[ModelSpec, float, int], DepthSource]] = {
     "sensor": lambda m, tau, mv: SensorDepth(),
-    "oracle": lambda m, tau, mv: OracleDepth(),
+    "oracle": lambda m, tau, mv: OracleDepth(float(m.target or 1.0)),
     "onnx": _aligned,
     "callable": _aligned,
     "checkpoint": _checkpoint,

@@ -285,6 +285,9 @@ def test_sensor_and_oracle_sources():
     assert out.dtype == np.float32 and np.all(out[:5] == 0) and np.array_equal(out[5:], gt[5:])
     with pytest.raises(ValueError, match="gt_depth is None"):
         make_depth_source("oracle")(obs(sensor=sensor))
+    scaled = make_depth_source("oracle:scale=0.85")(obs(gt=gt))  # a model whose metric scale is 15% short
+    assert scaled.dtype == np.float32 and np.all(scaled[:5] == 0)
+    assert np.allclose(scaled[5:], 0.85 * gt[5:])
 
 
 @pytest.fixture
@@ -329,6 +332,9 @@ def test_custom_callable_metric_and_affine(custom_module):
     ("custom:no_such_module_xyz:fn", "cannot import"),
     ("custom:fake_depth_models:missing", "no callable"),
     ("sensor:extra", "takes no argument"),
+    ("oracle:0.9", "oracle:scale=S"),
+    ("oracle:scale=x", "oracle:scale=S"),
+    ("oracle:scale=20", "in \\[0.1, 10\\]"),
 ])
 def test_make_depth_source_errors(spec, match, custom_module):
     with pytest.raises(ValueError, match=match):

@@ -15,7 +15,7 @@ import pytest
 from experiments.cli import main
 from experiments.stress.grid import nav_keys, parse_params, parse_values, sensor_fields
 from experiments.stress.plot import pooled
-from experiments.stress.sources import parse_sources
+from experiments.stress.sources import Source, parse_sources
 from experiments.stress.sweep import SweepConfig, validate
 from experiments.study.runner import read_log, run_study
 from experiments.study.stats import wilson_interval
@@ -68,6 +68,9 @@ def test_sources_are_labels_or_label_equals_spec():
     sources = parse_sources("sensor, oracle=sensor2,student")
     assert [s.label for s in sources] == ["sensor", "oracle", "student"]
     assert sources[1].spec == "sensor2" and sources[2].spec == f"student:{ROOT / 'models' / 'optigeo-student.onnx'}"
+    # a spec with its own '=' is its own label; LABEL=SPEC still names it
+    assert parse_sources("oracle:scale=0.9,short=oracle:scale=0.8") == (
+        Source("oracle:scale=0.9", "oracle:scale=0.9"), Source("short", "oracle:scale=0.8"))
     for text, message in (("", "comma-separated"), ("sensor,,oracle", "without empty items"),
                           ("oracle=", "LABEL=SPEC"), ("sensor,sensor", "given twice"),
                           ("sensor,oracle=sensor", "both run 'sensor'")):

@@ -3,7 +3,8 @@
 `--sources sensor,oracle,student` runs the sources of those names; the bare name
 `student` is the shipped model (models/optigeo-student.onnx). `LABEL=SPEC` runs SPEC
 under the name LABEL, e.g. `student=student:new.onnx` measures a new model in the
-student's row, or `oracle=sensor` replaces the oracle by the raw sensor.
+student's row, or `oracle=sensor` replaces the oracle by the raw sensor. A spec with an
+'=' of its own (`oracle:scale=0.9`) is its own label.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def parse_sources(text: str, flag: str = "--sources") -> tuple[Source, ...]:
     out = []
     for item in items:
         label, sep, spec = (s.strip() for s in item.partition("="))
+        if ":" in label:  # a spec with its own '=' (oracle:scale=0.9), not LABEL=SPEC: its own label
+            label, sep, spec = item, "", ""
         if sep and not (label and spec):
             raise ValueError(f"{flag} {item!r}: expected LABEL=SPEC")
         out.append(Source(label, spec if sep else default_spec(label)))
