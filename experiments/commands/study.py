@@ -16,8 +16,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scenes", default="glass_door,glass_partition,glass_obstacles")
     parser.add_argument("--trials", type=int, default=20, help="trials per scene (and per source)")
     parser.add_argument("--sources", default="sensor,oracle",
-                        help="depth sources: sensor, oracle, student (the shipped models/optigeo-student.onnx), "
-                             "student:MODEL.onnx, custom:FILE.onnx, custom:module:callable")
+                        help="depth sources: sensor, oracle, oracle:scale=S (the truth times S), student (the "
+                             "shipped models/optigeo-student.onnx), student:MODEL.onnx, student-aligned:MODEL.onnx, "
+                             "custom:FILE.onnx, custom:module:callable")
     parser.add_argument("--sensor", default="d435", help="sensor preset of the robot camera")
     parser.add_argument("--sensor-set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a sensor parameter for every trial, e.g. --sensor-set glass_edge_prob=0 "
