@@ -1,11 +1,15 @@
 """Torch-free inference: an exported OptiGeo ONNX file run by onnxruntime + numpy.
 
-`OnnxDepthModel(path).infer(rgb, K)` resizes the image to the model's fixed input
-size, runs it and makes the point map consistent with a pinhole camera: with K given,
-the z-shift that best explains the predicted rays through K (scaled to the model's
-resolution) is solved for (1-D least squares), the shifted depth is resized to the
-frame and points are re-projected from it with K; without K, focal and shift are recovered together
-(`optigeo.geometry.recover_focal_shift`, principal point at the image centre).
+`OnnxDepthModel(path).infer(rgb, K)` takes the largest centred crop of the image with
+the model's aspect, resizes it to the model's fixed input size (one scale for both
+axes, as training's `optigeo.augment.fit_to_tokens` does: a squeezed frame is an image
+no model was trained on, and a metric one reads the squeeze as distance), runs it and
+makes the point map consistent with a pinhole camera: with K given, the z-shift that
+best explains the predicted rays through K (moved and scaled to the model's input) is
+solved for (1-D least squares), the shifted depth is resized back onto the crop and
+points are re-projected from it with K; without K, focal and shift are recovered
+together (`optigeo.geometry.recover_focal_shift`, principal point at the crop's centre).
+Pixels outside the crop have no prediction (depth +inf, mask 0).
 The scale stays what the model predicts: relative for "affine" models, metres for
 "metric" ones (Prediction.output_type says which).
 
@@ -153,29 +157,45 @@ class OnnxDepthModel:
         res = self.session.run(list(OUTPUTS), {INPUT_NAME: np.ascontiguousarray(image, np.float32)})
         return dict(zip(OUTPUTS, res))
 
+    def crop_box(self, height: int, width: int) -> tuple[int, int, int, int]:
+        """(y0, x0, h, w): the largest centred crop of a height x width frame with the model's aspect."""
+        if width * self.height > height * self.width:  # wider than the model: crop columns
+            h, w = height, min(width, max(1, round(height * self.width / self.height)))
+        else:
+            h, w = min(height, max(1, round(width * self.height / self.width))), width
+        return (height - h) // 2, (width - w) // 2, h, w
+
     def infer(self, rgb: np.ndarray, K: np.ndarray | None = None) -> Prediction:
         """rgb (H, W, 3) uint8; K (3, 3) pixels at that resolution or None -> Prediction."""
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"infer: rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        h, w = rgb.shape[:2]
+        H, W = rgb.shape[:2]
+        y0, x0, h, w = self.crop_box(H, W)
+        crop = rgb[y0:y0 + h, x0:x0 + w]
         down = self.height * self.width < h * w
-        x = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+        x = cv2.resize(crop, (self.width, self.height), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
         out = self.run(x.astype(np.float32).transpose(2, 0, 1)[None] / 255.0)
         pts_m, prob_m = out["points"][0], out["mask"][0]
-        prob = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
-        if K is None:  # focal and shift together, on the frame's pixel grid (square pixels)
+        prob_c = cv2.resize(prob_m, (w, h), interpolation=cv2.INTER_LINEAR)
+        if K is None:  # focal and shift together, on the crop's pixel grid (square pixels)
             pts = cv2.resize(pts_m, (w, h), interpolation=cv2.INTER_LINEAR)
-            valid = prob > 0.5
+            valid = prob_c > 0.5
             f, shift = recover_focal_shift(pts, valid if valid.any() else np.ones_like(valid))
-            K = np.array([[f, 0.0, w / 2.0], [0.0, f, h / 2.0], [0.0, 0.0, 1.0]])
-            depth = pts[..., 2] + shift
-        else:  # the shift at the model's resolution (K scaled to it), then depth resized
+            K = np.array([[f, 0.0, x0 + w / 2.0], [0.0, f, y0 + h / 2.0], [0.0, 0.0, 1.0]])
+            depth_c = pts[..., 2] + shift
+        else:  # the shift at the model's resolution (K moved to the crop and scaled), then depth resized
             K = check_intrinsics(K, "infer")
+            K_crop = K.copy()
+            K_crop[0, 2] -= x0
+            K_crop[1, 2] -= y0
             valid_m = prob_m > 0.5
-            shift = solve_shift(pts_m, scale_intrinsics(K, self.width / w, self.height / h),
+            shift = solve_shift(pts_m, scale_intrinsics(K_crop, self.width / w, self.height / h),
                                 valid_m if valid_m.any() else np.ones_like(valid_m))
-            depth = cv2.resize(pts_m[..., 2] + np.float32(shift), (w, h), interpolation=cv2.INTER_LINEAR)
-        depth = np.where(depth > 0, depth, np.inf).astype(np.float32)
+            depth_c = cv2.resize(pts_m[..., 2] + np.float32(shift), (w, h), interpolation=cv2.INTER_LINEAR)
+        depth = np.full((H, W), np.inf, np.float32)
+        depth[y0:y0 + h, x0:x0 + w] = np.where(depth_c > 0, depth_c, np.inf)
+        prob = np.zeros((H, W), np.float32)
+        prob[y0:y0 + h, x0:x0 + w] = prob_c
         points = self._points(depth, K)
-        return Prediction(points, depth, prob.astype(np.float32), self.output_type, K)
+        return Prediction(points, depth, prob, self.output_type, K)

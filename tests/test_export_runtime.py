@@ -109,6 +109,26 @@ def test_runtime_recovers_shift_and_focal(tmp_path, given_K):
     np.testing.assert_allclose(pred.K, K, rtol=1e-4)
 
 
+@pytest.mark.parametrize("frame", [(32, 64), (40, 48)])
+def test_runtime_runs_the_centred_crop_of_the_model_aspect(tmp_path, frame):
+    """A frame of another aspect is cropped, never squeezed: the model sees what training showed it."""
+    h, w = 32, 48
+    K = np.array([[40.0, 0, 24.0], [0, 40.0, 16.0], [0, 0, 1]])
+    net = PlaneNet(h, w, K, t=0.7)
+    export_onnx(net, tmp_path / "plane.onnx", ExportConfig(tokens=24, aspect=1.5))
+    m = OnnxDepthModel(tmp_path / "plane.onnx", threads=1)
+    H, W = frame
+    y0, x0 = (H - h) // 2, (W - w) // 2
+    assert m.crop_box(H, W) == (y0, x0, h, w)
+    K_frame = K + np.array([[0, 0, x0], [0, 0, y0], [0, 0, 0]])
+    pred = m.infer(np.zeros((H, W, 3), np.uint8), K_frame)
+    inside = np.zeros((H, W), bool)
+    inside[y0:y0 + h, x0:x0 + w] = True
+    np.testing.assert_allclose(pred.depth[inside].reshape(h, w), net.depth, rtol=1e-4)
+    assert np.all(np.isinf(pred.depth[~inside])) and np.all(pred.mask[~inside] == 0)
+    assert np.all(np.isinf(pred.points[~inside]))
+
+
 def test_runtime_imports_without_torch(tiny_onnx):
     out, _ = tiny_onnx
     code = (
