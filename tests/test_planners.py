@@ -374,7 +374,10 @@ def test_student_onnx_source_aligns_to_sensor(tmp_path, ramp_onnx):
     src = make_depth_source(f"student:{path}", tau=0.2)
     out = src(Obs(rgb, sensor, None, K))
     assert src.output == "affine" and out.shape == (H, W) and out.dtype == np.float32
-    assert np.allclose(out[:, 15:], sensor[:, 15:], rtol=1e-3)
+    seen = np.isfinite(pred)  # the model's crop of the frame (its aspect, not the frame's)
+    assert 0.8 < seen.mean() < 1.0
+    assert np.allclose(out[:, 15:][seen[:, 15:]], sensor[:, 15:][seen[:, 15:]], rtol=1e-3)
+    assert np.all(out[~seen] == 0)  # no prediction there: unknown, never the sensor's depth
 
 
 def test_student_onnx_metric_model_is_used_as_is(tmp_path, ramp_onnx):
@@ -387,7 +390,7 @@ def test_student_onnx_metric_model_is_used_as_is(tmp_path, ramp_onnx):
     src = make_depth_source(f"student:{path}")
     out = src(Obs(rgb, sensor, None, K))
     assert src.output == "metric" and src.scale_shift is None
-    np.testing.assert_array_equal(out, pred)
+    np.testing.assert_array_equal(out, np.where(np.isfinite(pred), pred, 0))  # outside the model's crop: unknown
     assert out.max() < 3.0  # the model's metres, not pulled towards the sensor's 7 m
 
 
@@ -403,6 +406,8 @@ def test_student_aligned_fits_even_a_metric_model_to_the_sensor(tmp_path, ramp_o
     src = make_depth_source(f"student-aligned:{path}")
     out = src(Obs(rgb, sensor, None, K))
     assert src.output == "metric" and src.scale_shift is not None
-    np.testing.assert_allclose(out, sensor, rtol=1e-4)
+    seen = np.isfinite(pred)
+    np.testing.assert_allclose(out[seen], sensor[seen], rtol=1e-4)
+    assert np.all(out[~seen] == 0)
     with pytest.raises(ValueError, match="student runs as ONNX"):
         make_depth_source("student-aligned:model.pt")

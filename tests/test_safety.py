@@ -41,6 +41,7 @@ OUTPUTS = {
               "--out", OUT],
     "export": ["export", "no-such-checkpoint.pt", "--out", OUT],
     "eval --json": ["eval", "--model", "sensor", "--data", str(CLEARGRASP), "--json", OUT],
+    "nav-check --json": ["nav-check", "--model", "sensor", "--data", str(CLEARGRASP), "--json", OUT],
     "worlds --xml": ["worlds", "--build", "glass_door", "--xml", OUT],
     "bench model --json": ["bench", "model", "--models", "optigeo-ti8", "--repeats", "1", "--json", OUT],
     "stress": ["stress", "--param", "glass_leak_prob=0,1", "--trials", "1", "--out", OUT],
