@@ -96,10 +96,14 @@ def _check_shapes(s: Sample, where: str) -> Sample:
 
 
 # ---------------------------------------------------------------- frame format
-def _load_frame(path: Path) -> Sample:
-    rec = frames.read_frame(path)
-    return Sample(path.name, rec.rgb, rec.depth, rec.K, rec.meta.get("label_type", "synthetic"),
+def record_sample(rec: frames.FrameRecord) -> Sample:
+    """The Sample of a frame already read (`frames.read_frame`)."""
+    return Sample(rec.path.name, rec.rgb, rec.depth, rec.K, rec.meta.get("label_type", "synthetic"),
                   rec.sensor_depth, rec.masks)
+
+
+def _load_frame(path: Path) -> Sample:
+    return record_sample(frames.read_frame(path))
 
 
 def _index_frames(root: Path) -> list[tuple[str, Callable[[], Sample]]]:

@@ -75,8 +75,8 @@ class ModelSpec:
     text: str = ""  # the spec as given (errors name it)
 
 
-SPEC_FORMS = ("sensor", "oracle", "oracle:scale=S", "student[:MODEL.onnx]", "student-aligned[:MODEL.onnx]", "custom:MODEL.onnx",
-              "custom:MODULE:CALLABLE", "MODEL.onnx", "CHECKPOINT.pt")
+SPEC_FORMS = ("sensor", "oracle", "oracle:scale=S", "student[:MODEL.onnx]", "student-aligned[:MODEL.onnx]",
+              "custom:MODEL.onnx", "custom:MODULE:CALLABLE", "MODEL.onnx", "CHECKPOINT.pt")
 ALIGNED_STUDENT = "student-aligned"  # aligns even a metric output to the sensor
 
 

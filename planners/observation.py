@@ -31,6 +31,18 @@ class Observation(NamedTuple):
     clear: np.ndarray
 
 
+def in_height_band(points: np.ndarray, cfg: CostmapConfig) -> np.ndarray:
+    """(...,) bool: min_obstacle_height <= z <= max_obstacle_height of (..., 3) world points (NaN: False)."""
+    z = np.asarray(points)[..., 2]
+    return (z >= cfg.min_obstacle_height) & (z <= cfg.max_obstacle_height)
+
+
+def in_marking_range(points: np.ndarray, origin: np.ndarray, cfg: CostmapConfig) -> np.ndarray:
+    """(...,) bool: 3D distance from `origin` in [obstacle_min_range, obstacle_max_range) (NaN: False)."""
+    r2 = np.sum((np.asarray(points) - np.asarray(origin).reshape(3)) ** 2, axis=-1)
+    return (r2 < cfg.obstacle_max_range ** 2) & (r2 >= cfg.obstacle_min_range ** 2)
+
+
 def make_observation(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, cfg: CostmapConfig,
                      rays: RayCache | None = None) -> Observation:
     """The observation of a depth frame, every `cfg.pixel_stride`-th pixel.
@@ -57,10 +69,8 @@ def cloud_observation(origin: np.ndarray, points: np.ndarray, cfg: CostmapConfig
     origin = np.asarray(origin, dtype=np.float64).reshape(3)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
-    z = pts[:, 2]
-    in_band = (z >= cfg.min_obstacle_height) & (z <= cfg.max_obstacle_height)
-    r2 = np.sum((pts - origin) ** 2, axis=1)
-    mark = pts[in_band & (r2 < cfg.obstacle_max_range ** 2) & (r2 >= cfg.obstacle_min_range ** 2)]
+    in_band = in_height_band(pts, cfg)
+    mark = pts[in_band & in_marking_range(pts, origin, cfg)]
     clear = [pts if cfg.clear_out_of_band else pts[in_band]]
     if cfg.clear_missing_returns and missing_dirs is not None and len(missing_dirs):
         miss = np.asarray(missing_dirs, dtype=np.float64).reshape(-1, 3)

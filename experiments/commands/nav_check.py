@@ -3,9 +3,9 @@
 An open-loop check that takes a minute, before a closed-loop study that takes an
 hour. Every frame of a gen-data set (`frames` layout, each frame with its camera pose
 `T_world_cam`) is predicted, back-projected to world points and judged by the
-costmap's own marking rule (`planners.config.CostmapConfig`: a point marks when
-min_obstacle_height <= z <= max_obstacle_height and its 3D range is within
-obstacle_max_range):
+costmap's own marking rule (`planners.observation.in_height_band` and
+`in_marking_range`, the obstacle layer's: a point marks when min_obstacle_height <= z <=
+max_obstacle_height and its 3D range is in [obstacle_min_range, obstacle_max_range)):
 
 - phantom: of the ground-truth floor pixels (world z < FLOOR_Z) in marking range, the
   share whose predicted point marks. A monocular model that puts the near floor 17%
@@ -59,21 +59,17 @@ def frame_counts(pred: np.ndarray, truth: np.ndarray, K: np.ndarray, T_world_cam
     of each the prediction marks (phantoms on the floor, hits on obstacles)."""
     if pred.shape != truth.shape:
         raise ValueError(f"prediction shape {pred.shape} != ground truth {truth.shape}")
+    from planners.observation import in_height_band, in_marking_range
+
     origin = T_world_cam[:3, 3]
     t = _world_points(truth, K, T_world_cam)
     p = _world_points(pred, K, T_world_cam)
     known = np.isfinite(truth) & (truth > 0)
     returned = np.isfinite(pred) & (pred > 0)
-
-    def in_range(pts):
-        return np.linalg.norm(pts - origin, axis=-1) <= cfg.obstacle_max_range
-
-    def in_band(pts):
-        return (pts[..., 2] >= cfg.min_obstacle_height) & (pts[..., 2] <= cfg.max_obstacle_height)
-
-    marks = returned & in_band(p) & in_range(p)
-    floor = known & (t[..., 2] < FLOOR_Z) & in_range(t)
-    obstacle = known & in_band(t) & in_range(t)
+    with np.errstate(invalid="ignore"):  # NaN points (no surface) are in no band and no range
+        marks = returned & in_height_band(p, cfg) & in_marking_range(p, origin, cfg)
+        floor = known & (t[..., 2] < FLOOR_Z) & in_marking_range(t, origin, cfg)
+        obstacle = known & in_height_band(t, cfg) & in_marking_range(t, origin, cfg)
     with np.errstate(invalid="ignore"):
         hit = marks & (np.linalg.norm((p - t)[..., :2], axis=-1) <= HIT_TOL)
     glass = obstacle & (np.zeros_like(obstacle) if transparent is None else transparent)
@@ -95,7 +91,7 @@ def check(model: str, data: str, threads: int = 1, limit: int | None = None) -> 
 
     from experiments.commands.eval import make_predictor
     from optigeo import frames
-    from optigeo.readers import Sample
+    from optigeo.readers import record_sample
     from planners.config import CostmapConfig
 
     if limit is not None and limit < 1:
@@ -114,13 +110,11 @@ def check(model: str, data: str, threads: int = 1, limit: int | None = None) -> 
         pose = rec.meta.get("T_world_cam")
         if pose is None:
             raise ValueError(f"{path}: meta.json has no T_world_cam; nav-check needs the camera pose")
-        s = Sample(path.name, rec.rgb, rec.depth, rec.K, rec.meta.get("label_type", "synthetic"),
-                   rec.sensor_depth, rec.masks)
-        pred, _ = predict(s)
-        truth = rec.depth if rec.depth_truth is None else rec.depth_truth  # a sensor label is not the truth
         if model == LABEL and rec.depth_truth is None:
             raise ValueError(f"{path}: --model label needs the clean truth beside the label (depth_truth.npy); "
                              "this frame's label is the truth")
+        pred, _ = predict(record_sample(rec))
+        truth = rec.depth if rec.depth_truth is None else rec.depth_truth  # a sensor label is not the truth
         c = frame_counts(np.asarray(pred, np.float32), truth, rec.K, np.asarray(pose, np.float64),
                          rec.masks.get("transparent"), cfg)
         per_frame[path.name] = c
