@@ -259,9 +259,8 @@ class AlignedDepth:
     def __call__(self, obs: Obs) -> np.ndarray:
         if obs.rgb is None:
             raise ValueError(f"{self.name} depth source: obs.rgb is None")
-        pred, kind = self._predict(obs.rgb, obs.K)
+        pred, kind = self._predict(obs.rgb, obs.K)  # the predictor checks its own output's validity
         self.output = kind
-        check_valid_fraction(pred, kind, self.spec)
         if kind == "metric":
             if not self.align_metric:
                 return _unknown_to_zero(pred)
@@ -333,11 +332,13 @@ def callable_predictor(target: str) -> Callable[[np.ndarray, np.ndarray], tuple[
             value = fn(rgb, K)
         except Exception as exc:
             raise DepthSourceError(where, f"the callable raised {type(exc).__name__}: {exc}") from exc
-        return _check_output(value, rgb, where)
+        depth, kind = _check_output(value, rgb, where)
+        check_valid_fraction(depth, kind, where)
+        return depth, kind
     return predict
 
 
-def _onnx_predictor(path: str, who: str) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]]:
+def _onnx_predictor(path: str, who: str, spec: str = "") -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]]:
     """predict(rgb, K) -> (depth with the model's mask applied as NaN, kind)."""
     if not os.path.isfile(path):
         raise ValueError(f"{who} depth source: model file {path!r} does not exist")
@@ -349,21 +350,23 @@ def _onnx_predictor(path: str, who: str) -> Callable[[np.ndarray, np.ndarray], t
 
     def predict(rgb: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, str]:
         p = model.infer(rgb, K)
-        depth = np.asarray(p.depth, dtype=np.float32)
-        if getattr(p, "mask", None) is not None:  # float probability (optigeo.runtime) or bool
-            mask = np.asarray(p.mask)
-            valid = mask > 0.5 if mask.dtype.kind == "f" else mask.astype(bool)
-            depth = np.where(valid, depth, np.nan).astype(np.float32)
         kind = "affine" if p.output_type in ("affine", "scale_invariant", "affine_invariant") else p.output_type
         if kind not in OUTPUT_KINDS:
             raise ValueError(f"{who} depth source: model output_type {p.output_type!r} is not one of {OUTPUT_KINDS}")
-        return depth, kind
+        y0, x0, h, w = model.crop_box(*rgb.shape[:2])
+        depth = np.asarray(p.depth, dtype=np.float32)
+        # the numbers must be sound where the model predicts; its own mask saying "no surface"
+        # everywhere (a textureless frame a hand's width from a wall) is an answer, not a fault
+        check_valid_fraction(depth[y0:y0 + h, x0:x0 + w], kind, spec or who)
+        mask = np.asarray(p.mask)
+        valid = mask > 0.5 if mask.dtype.kind == "f" else mask.astype(bool)
+        return np.where(valid, depth, np.nan).astype(np.float32), kind
     return predict
 
 
 # ModelSpec.kind -> factory(spec, tau, min_valid) of the source
 def _aligned(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:
-    predict = _onnx_predictor(m.target, m.name) if m.kind == "onnx" else callable_predictor(m.target)
+    predict = _onnx_predictor(m.target, m.name, m.text) if m.kind == "onnx" else callable_predictor(m.target)
     return AlignedDepth(m.name, predict, tau, min_valid, spec=m.text, align_metric=m.name == ALIGNED_STUDENT)
 
 

@@ -37,12 +37,13 @@ def command_args():
 
 @pytest.fixture
 def ramp_onnx():
-    """ramp_onnx(path, output): a tiny exported 'model' ("affine" | "metric") whose point map
-    is a fixed depth ramp (1-2.3 units), with a confident mask everywhere."""
+    """ramp_onnx(path, output, mask_logit=9.0, points_scale=1.0): a tiny exported 'model'
+    ("affine" | "metric") whose point map is a fixed depth ramp (1-2.3 units) times
+    points_scale, with the mask logit mask_logit everywhere (9: confident)."""
     return _ramp_onnx
 
 
-def _ramp_onnx(path, output: str):
+def _ramp_onnx(path, output: str, mask_logit: float = 9.0, points_scale: float = 1.0):
     torch = pytest.importorskip("torch", reason="exporting a test ONNX model needs torch")
     from optigeo.export import ExportConfig, export_onnx
     from optigeo.geometry import depth_to_points
@@ -64,7 +65,7 @@ def _ramp_onnx(path, output: str):
             self.register_buffer("pts", pts)
 
         def forward(self, image):
-            return self.pts + image.mean() * 0, torch.full((1, hin, win), 9.0) + image.mean() * 0
+            return self.pts * points_scale + image.mean() * 0, torch.full((1, hin, win), mask_logit) + image.mean() * 0
 
     export_onnx(RampNet(), path, ExportConfig(tokens=96, aspect=1.5))
     return path

@@ -156,6 +156,26 @@ def test_finetune_starts_from_the_student_and_is_the_shipped_model(tmp_path):
             parse_config(d)
 
 
+def test_finetune_stages_chain_and_the_last_is_shipped(tmp_path):
+    """A list of fine-tune stages: each starts from the one before; one stage keeps its old key."""
+    d = _tiny(tmp_path / "p")
+    one = {"data": ["rehab"], "train": {**TRAIN, "steps": 3}}
+    d["finetune"] = one
+    single = {s.name: s for s in build_steps(parse_config(d), tmp_path)}
+    d["finetune"] = [one, {"data": ["synthetic"], "train": {**TRAIN, "steps": 2, "seed": 2}}]
+    steps = {s.name: s for s in build_steps(parse_config(d), tmp_path)}
+    assert steps["finetune"].key == single["finetune"].key
+    second = steps["finetune-2"]
+    assert second.train["init"] == str(steps["finetune"].folder / "run" / "last.pt") and "finetune" in second.deps
+    assert [s.name for s in shipped(steps)] == ["finetune-2", "export-finetune-2", "eval-finetune-2"]
+    assert {"finetune", "finetune-2"} <= {n for n in steps["nav-check"].params["models"]}
+    for bad, match in (([], "non-empty list"), ([one, {**one, "rehab": "real"}], r"finetune\[1\].rehab"),
+                       ([one, {**one, "train": {**TRAIN, "model": "optigeo-r18"}}], "must be the student's")):
+        d["finetune"] = bad
+        with pytest.raises(ValueError, match=match):
+            parse_config(d)
+
+
 def test_finetune_rehab_rehabilitates_its_own_dataset(tmp_path):
     """finetune.rehab: the robot camera's sensor frames rehabilitated for the fine-tune alone."""
     d = _tiny(tmp_path / "p")

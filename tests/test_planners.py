@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from planners import (CostmapConfig, GridMap, NavConfig, Obs, RobotConfig, make_depth_source)
+from planners.depth_sources import DepthSourceError
 from planners.controller import RegulatedPurePursuit
 from planners.costmap import CostGrid, LayeredCostmap, inflation_cost
 from planners.global_planner import plan, traversal_weights
@@ -303,6 +304,8 @@ def custom_module(tmp_path, monkeypatch):
             return np.ones(rgb.shape[:2], np.float64)
         def wrong_shape(rgb, K):
             return np.ones((3, 3), np.float32)
+        def nan(rgb, K):
+            return np.full(rgb.shape[:2], np.nan, np.float32)
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     import fake_depth_models
@@ -341,7 +344,8 @@ def test_make_depth_source_errors(spec, match, custom_module):
         make_depth_source(spec)
 
 
-@pytest.mark.parametrize("fn,match", [("wrong_dtype", "expected float32"), ("wrong_shape", "does not match")])
+@pytest.mark.parametrize("fn,match", [("wrong_dtype", "expected float32"), ("wrong_shape", "does not match"),
+                                      ("nan", r"only 0.0% of the metric output is valid \(NaN 100.0%")])
 def test_custom_callable_contract_violations(fn, match, custom_module):
     with pytest.raises(ValueError, match=match):
         make_depth_source(f"custom:fake_depth_models:{fn}")(obs())
@@ -392,6 +396,18 @@ def test_student_onnx_metric_model_is_used_as_is(tmp_path, ramp_onnx):
     assert src.output == "metric" and src.scale_shift is None
     np.testing.assert_array_equal(out, np.where(np.isfinite(pred), pred, 0))  # outside the model's crop: unknown
     assert out.max() < 3.0  # the model's metres, not pulled towards the sensor's 7 m
+
+
+def test_student_onnx_mask_off_everywhere_is_unknown_but_broken_numbers_are_an_error(tmp_path, ramp_onnx):
+    """A model whose mask says "no surface" on the whole frame (a textureless wall filling the
+    view) gives an unknown frame; a model whose numbers are unusable (depth <= 0) is refused."""
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    blind = ramp_onnx(tmp_path / "blind.onnx", "metric", mask_logit=-9.0)
+    src = make_depth_source(f"student:{blind}")
+    assert np.all(src(Obs(rgb, None, None, K)) == 0)
+    broken = ramp_onnx(tmp_path / "broken.onnx", "metric", points_scale=-1.0)
+    with pytest.raises(DepthSourceError, match=rf"student:{broken}: only 0.0% of the metric output is valid"):
+        make_depth_source(f"student:{broken}")(Obs(rgb, None, None, K))
 
 
 def test_student_aligned_fits_even_a_metric_model_to_the_sensor(tmp_path, ramp_onnx):

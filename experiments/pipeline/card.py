@@ -18,7 +18,7 @@ from pathlib import Path
 
 from experiments.pipeline.config import PipelineConfig, flag_args
 from experiments.pipeline.report import DEPTH_COLUMNS, depth_cells, eval_names, read_json, read_losses
-from experiments.pipeline.steps import DATA_DIR, RUN_DIR, Step, shipped
+from experiments.pipeline.steps import DATA_DIR, RUN_DIR, Step, finetune_steps, shipped
 from optigeo.atomic import atomic_write_bytes, atomic_write_json, file_sha256
 
 CARD_JSON, CARD_MD, ONNX = "card.json", "MODEL_CARD.md", "student.onnx"
@@ -47,6 +47,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
                 "tau": cfg.rehab.get("tau", 0.1)}
 
     trained, export, ev = shipped(steps)
+    tuned = finetune_steps(steps)
 
     def summary(split: str, model: str) -> dict | None:  # the sensor's rows are the pipeline eval's own
         folder = (steps["eval"] if model == "sensor" else ev).folder
@@ -69,7 +70,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
         **({"rehab_finetune": rehab("rehab-finetune", cfg.finetune_rehab)} if cfg.finetune_rehab else {}),
         "teacher": _training(steps["teacher"], records.get("teacher")),
         "student": _training(steps["student"], records.get("student")),
-        **({"finetune": _training(trained, records.get(trained.name))} if trained.name == "finetune" else {}),
+        **({"finetune": [{"step": t.name, **_training(t, records.get(t.name))} for t in tuned]} if tuned else {}),
         "eval_args": cfg.eval["args"], "metrics": metrics, **({"nav_check": nav_check} if nav_check else {}),
         "check": None if check is None else {"split": check, "gen_data": cfg.data[check]["args"],
                                              "eval_args": cfg.eval["args"],
@@ -100,8 +101,9 @@ def card_markdown(card: dict) -> str:
              f"| file | {card['onnx']['bytes'] / 2**20:.1f} MiB, sha256 `{card['onnx']['sha256'][:16]}...` |",
              f"| student | {s['steps']} steps, {s['wall_s']} s, final loss {s['final_loss_mean_last_10']} "
              "(mean of the last 10) |",
-             *([f"| fine-tune | from the student, {card['finetune']['steps']} steps, {card['finetune']['wall_s']} s, "
-                f"final loss {card['finetune']['final_loss_mean_last_10']} |"] if "finetune" in card else []),
+             *[f"| {f['step']} | from the {'student' if i == 0 else 'stage before'}, {f['steps']} steps, "
+               f"{f['wall_s']} s, final loss {f['final_loss_mean_last_10']} |"
+               for i, f in enumerate(card.get("finetune", []))],
              f"| teacher | `{t['config']['model']}`, {t['steps']} steps, {t['wall_s']} s |",
              *[f"| {name.replace('_', ' ')} | `{r.get('data', '')}` at tau = {r['tau']}, {r['frames']} frames, "
                f"{r['failed']} failed fits |" for name, r in card.items() if name in ("rehab", "rehab_finetune")],

@@ -5,7 +5,7 @@
      "teacher": {"data": ["<name>", ...], "data_weights": [..] | null, "train": {TrainConfig fields}},
      "rehab":   {"data": "<name>", "tau": 0.1, "tokens": null},
      "student": {"data": ["rehab" | "<name>", ...], "data_weights": [..] | null, "train": {...}},
-     "finetune": {"data": [...], "data_weights": [..] | null, "train": {...}, "rehab": "<name>"},
+     "finetune": {"data": [...], "data_weights": [..] | null, "train": {...}, "rehab": "<name>"} | [{...}, ...],
      "export":  {"tokens": 28, "aspect": 1.767},
      "eval":    {"splits": ["<name>", ...], "models": ["student", "teacher", "sensor"], "args": {...},
                  "external": {"<name>": "<dataset folder>"}},
@@ -37,7 +37,9 @@ e.g. for metric depth at the robot camera; same model and overrides as the stude
 `rehab-finetune`, the pipeline's tau), e.g. frames from the robot's own camera mount; its
 "rehab" then means that dataset. It is exported and evaluated as `export-finetune` /
 `eval-finetune`, and it is the model the card describes and `--ship` copies; the ablation
-tables compare the students before it.
+tables compare the students before it. A list of such objects chains stages: stage k
+(`finetune-k`, `export-finetune-k`, `eval-finetune-k`) starts from stage k-1's weights and
+the last one is shipped; a later stage's `rehab` may only repeat the first's.
 
 `nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
 --nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
@@ -178,7 +180,7 @@ class PipelineConfig:
     eval: dict
     threads: int = 2
     nproc_per_node: int = 1
-    finetune: TrainSpec | None = None
+    finetune: tuple[TrainSpec, ...] = ()  # chained stages from the student's weights (the last is shipped)
     finetune_rehab: str | None = None  # the dataset rehabilitated for the fine-tune alone (None: the student's)
     ablations: tuple[Ablation, ...] = ()
     label_quality: str | None = None  # a held-out sensor-labelled dataset, rehabilitated only to be scored
@@ -227,17 +229,7 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     _check_flags("experiments.commands.rehab", args, f"{where}.rehab",
                  {"teacher": "t.pt", "data": "d", "out": "o", "threads": threads})
     student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
-    finetune, finetune_rehab = None, None
-    if "finetune" in d:
-        ft = d["finetune"] if isinstance(d["finetune"], dict) else {}
-        finetune_rehab = ft.get("rehab")
-        if finetune_rehab is not None and finetune_rehab not in data:
-            raise ValueError(f"{where}.finetune.rehab: must name one of {sorted(data)}")
-        finetune = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, f"{where}.finetune",
-                               set(data) | {REHAB_NAME})
-        same = ("model", "model_overrides")
-        if any(finetune.train.get(k) != student.train.get(k) for k in same):
-            raise ValueError(f"{where}.finetune.train: {list(same)} must be the student's (it starts from its weights)")
+    finetune, finetune_rehab = _finetune(d.get("finetune"), f"{where}.finetune", student, set(data))
     _check_flags("experiments.commands.export", d["export"], f"{where}.export", {"out": "x.onnx"}, ("last.pt",))
     ev = d["eval"] if isinstance(d["eval"], dict) else {}
     splits, models = ev.get("splits", []), ev.get("models", [])
@@ -266,8 +258,8 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
         raise ValueError(f"{where}.nav_check: expected {{\"data\": one of the gen-data datasets}} "
                          "(its frames carry the camera pose)")
     nav = None if nav is None else nav["data"]
-    stages = (student, finetune, *(a.student for a in ablations))
-    trained = set(teacher.data) | {rehab["data"], finetune_rehab} | {n for s in stages if s is not None for n in s.data}
+    stages = (student, *finetune, *(a.student for a in ablations))
+    trained = set(teacher.data) | {rehab["data"], finetune_rehab} | {n for s in stages for n in s.data}
     overlap = sorted((set(splits) | {quality, nav} - {None}) & trained)
     if overlap:
         raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality / nav_check) and also "
@@ -282,6 +274,34 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
                            **({"external": dict(external)} if external else {})},
                           threads, procs, finetune, finetune_rehab, ablations, quality, nav, tables, dict(card),
                           source=d)
+
+
+def finetune_name(stage: int) -> str:
+    """The step name of fine-tune stage `stage` (0-based): finetune, finetune-2, finetune-3, ..."""
+    return "finetune" if stage == 0 else f"finetune-{stage + 1}"
+
+
+def _finetune(d, where: str, student: TrainSpec, data: set[str]) -> tuple[tuple[TrainSpec, ...], str | None]:
+    """The fine-tune stages (one object or a list of them) and the dataset rehabilitated for them."""
+    if d is None:
+        return (), None
+    items = d if isinstance(d, list) else [d]
+    if not items or not all(isinstance(ft, dict) for ft in items):
+        raise ValueError(f"{where}: expected a stage object or a non-empty list of them")
+    rehab = items[0].get("rehab")
+    if rehab is not None and rehab not in data:
+        raise ValueError(f"{where}.rehab: must name one of {sorted(data)}")
+    stages = []
+    for i, ft in enumerate(items):
+        at = where if isinstance(d, dict) else f"{where}[{i}]"
+        if i > 0 and ft.get("rehab", rehab) != rehab:
+            raise ValueError(f"{at}.rehab: a later stage may only repeat the first stage's ({rehab!r})")
+        spec = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, at, data | {REHAB_NAME})
+        same = ("model", "model_overrides")
+        if any(spec.train.get(k) != student.train.get(k) for k in same):
+            raise ValueError(f"{at}.train: {list(same)} must be the student's (it starts from its weights)")
+        stages.append(spec)
+    return tuple(stages), rehab
 
 
 def _report(tables: list, where: str, students: set[str]) -> tuple[dict, ...]:

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from experiments.pipeline.config import MAIN_STUDENT, PipelineConfig
-from experiments.pipeline.steps import DATA_DIR, Step
+from experiments.pipeline.steps import DATA_DIR, Step, finetune_steps
 
 TAU_PLOT = "tau.png"
 # (eval key, column, format); MAE is reported in millimetres as the paper does
@@ -176,12 +176,14 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
                                quality)
     lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
     lines += _against_sensor(steps["eval"])
-    if "eval-finetune" in steps:
-        lines += _eval_table(steps["eval-finetune"],
-                             "The fine-tuned student (the model the card describes and --ship copies)")
+    tuned = [s.name for s in finetune_steps(steps)]
+    for i, name in enumerate(tuned):
+        shipped = " (the model the card describes and --ship copies)" if i == len(tuned) - 1 else ""
+        lines += _eval_table(steps[f"eval-{name}"], f"The fine-tuned student, stage {i + 1} (`{name}`){shipped}")
     if "nav-check" in steps:
-        lines += nav_table(steps["nav-check"], {"sensor": "raw sensor depth", "finetune": "the fine-tuned student",
-                                                **_labels(cfg)})
+        lines += nav_table(steps["nav-check"], {"sensor": "raw sensor depth",
+                                                **{n: f"the fine-tuned student, stage {i + 1}"
+                                                   for i, n in enumerate(tuned)}, **_labels(cfg)})
     evals = student_evals(cfg, steps)
     if cfg.report:
         lines += ["## Ablations (scale-shift aligned, transparent AbsRel decides the check)", ""]

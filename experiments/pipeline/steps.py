@@ -18,7 +18,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from experiments.pipeline.config import MAIN_STUDENT, REHAB_NAME, PipelineConfig, TrainSpec, flag_args
+from experiments.pipeline.config import MAIN_STUDENT, REHAB_NAME, PipelineConfig, TrainSpec, finetune_name, flag_args
 
 DONE_FILE = "stage.json"
 RUN_DIR = "run"  # a training step's TrainConfig.out inside its folder
@@ -133,14 +133,17 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
 
     eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
               {**METRIC_AS_IS, "teacher": own_tokens(cfg.teacher)})
-    if cfg.finetune is not None:
-        tuned_rehab = "rehab"
-        if cfg.finetune_rehab is not None:
-            tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
-        tuned = export_step("export-finetune", train_step("finetune", cfg.finetune, tuned_rehab, init=student))
-        exported["finetune"] = ("export-finetune", tuned)
-        eval_step("eval-finetune", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
-                  ["export-finetune"], METRIC_AS_IS)
+    tuned_rehab = "rehab"
+    if cfg.finetune_rehab is not None:
+        tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
+    previous = student
+    for i, spec in enumerate(cfg.finetune):
+        name = finetune_name(i)
+        previous = train_step(name, spec, tuned_rehab, init=previous)
+        tuned = export_step(f"export-{name}", previous)
+        exported[name] = (f"export-{name}", tuned)
+        eval_step(f"eval-{name}", {m: tuned for m in cfg.eval["models"] if m in ("student", "student-metric")},
+                  [f"export-{name}"], METRIC_AS_IS)
     for a in cfg.ablations:
         rehab_name = "rehab" if a.tau is None else f"rehab-tau{a.tau:g}"
         if rehab_name not in steps:
@@ -164,11 +167,18 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
     return list(steps.values())
 
 
+def finetune_steps(steps: dict[str, Step]) -> list[Step]:
+    """The fine-tune stages' training steps, in chain order."""
+    return [s for s in steps.values() if s.name.startswith("finetune") and s.train is not None]
+
+
 def shipped(steps: dict[str, Step]) -> tuple[Step, Step, Step]:
     """(training, export, eval) steps of the model the card describes and --ship copies:
-    the fine-tuned student when the config has one, else the student."""
-    tag = "-finetune" if "finetune" in steps else ""
-    return steps["finetune" if tag else "student"], steps[f"export{tag}"], steps[f"eval{tag}"]
+    the last fine-tune stage when the config has one, else the student."""
+    tuned = finetune_steps(steps)
+    name = tuned[-1].name if tuned else "student"
+    tag = f"-{name}" if tuned else ""
+    return steps[name], steps[f"export{tag}"], steps[f"eval{tag}"]
 
 
 def commands(step: Step) -> list[list[str]]:
