@@ -38,7 +38,9 @@ LEVELS = (4, 16, 64)
 
 @dataclass(frozen=True)
 class TermWeights:
-    """Weights (lambda) of one label type; local_L weights the level-L patch loss."""
+    """Weights (lambda) of one label type; local_L weights the level-L patch loss;
+    `transparent` multiplies the global term's error on transparent-object pixels (ours,
+    not the paper's: 1 is its loss; for labels whose glass depth is the truth)."""
 
     global_: float = 1.0
     local_4: float = 1.0
@@ -48,6 +50,7 @@ class TermWeights:
     edge: float = 1.0
     mask: float = 0.1
     metric: float = 1.0  # metric scale loss; used only by models with a scale head
+    transparent: float = 1.0
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
@@ -184,8 +187,10 @@ def _masked_mean(x: Tensor, m: Tensor, dims: tuple[int, ...]) -> Tensor:
 # --------------------------------------------------------------------------- terms
 
 
-def global_loss(pred: Tensor, gt: Tensor, mask: Tensor, cfg: LossConfig) -> tuple[Tensor, Tensor]:
-    """Global affine-invariant loss (suppl. eq. global_loss_sup), per sample (B,).
+def global_loss(pred: Tensor, gt: Tensor, mask: Tensor, cfg: LossConfig,
+                pixel_weight: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """Global affine-invariant loss (suppl. eq. global_loss_sup), per sample (B,); the
+    error of each pixel times `pixel_weight` (B, H, W) when given.
 
     Also returns the global scale s* (B,, detached; 0 where alignment failed).
     """
@@ -207,6 +212,8 @@ def global_loss(pred: Tensor, gt: Tensor, mask: Tensor, cfg: LossConfig) -> tupl
     # Cap very near points (MoGe): 10x the mean weight.
     weight = weight.clamp_max(10.0 * _masked_mean(weight, m, (1, 2))[:, None, None])
     err = ((aligned - gt).abs().sum(-1) * weight)
+    if pixel_weight is not None:
+        err = err * pixel_weight
     loss = _masked_mean(err, m, (1, 2))
     return loss, torch.where(ok, s, torch.zeros_like(s)).detach()
 
@@ -362,14 +369,16 @@ def _focal_from(focal_or_K: Tensor | float, B: int, device: torch.device) -> Ten
 def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor, gt_mask: Tensor,
                label_type: str | Sequence[str], focal_or_K: Tensor | float, cfg: LossConfig = LossConfig(),
                generator: torch.Generator | None = None, gt_sky: Tensor | None = None,
-               log_scale: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
+               log_scale: Tensor | None = None, gt_transparent: Tensor | None = None,
+               ) -> tuple[Tensor, dict[str, Tensor]]:
     """Label-type weighted OptiGeo objective (suppl. eq. loss_relative_sup), plus the metric term.
 
     pred_points, gt_points (B, H, W, 3); pred_mask_logits, gt_mask (B, H, W);
     label_type: one name or one per sample; focal_or_K: focal in pixels (scalar
     or (B,)) or K ((3, 3) or (B, 3, 3)); gt_sky (B, H, W): the label says "no
     surface" there (the mask loss's negatives; None = the labels have none);
-    log_scale (B,): a metric model's scale-head output (None = no metric term).
+    log_scale (B,): a metric model's scale-head output (None = no metric term);
+    gt_transparent (B, H, W): transparent-object pixels (TermWeights.transparent).
     Returns (scalar loss, {term: batch-mean, detached}).
     """
     B, H, W, _ = pred_points.shape
@@ -396,7 +405,11 @@ def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor,
         sky = torch.zeros_like(m) if gt_sky is None else gt_sky.bool()
         terms: dict[str, Tensor] = {}
         weighted: dict[str, Tensor] = {}
-        terms["global"], gscale = global_loss(pred, gt, m, cfg)
+        pixel_weight = None
+        wtr = wvec(lambda x: x.transparent)
+        if gt_transparent is not None and bool((wtr != 1).any()):
+            pixel_weight = torch.where(gt_transparent.bool(), wtr[:, None, None], 1.0)
+        terms["global"], gscale = global_loss(pred, gt, m, cfg, pixel_weight)
         weighted["global"] = wvec(lambda x: x.global_)
         for level in LEVELS:
             wl = wvec(lambda x: x.local(level))

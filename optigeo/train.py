@@ -215,7 +215,8 @@ def _loss_fn(cfg: TrainConfig):
     def fn(pts, logits, batch, step, log_scale=None):
         gen = torch.Generator(device=pts.device).manual_seed(cfg.seed * 1_000_003 + step)
         return losses.total_loss(pts, logits, batch["points"], batch["mask"], batch["label_type"],
-                                 batch["K"], loss_cfg, generator=gen, gt_sky=batch["sky"], log_scale=log_scale)
+                                 batch["K"], loss_cfg, generator=gen, gt_sky=batch["sky"], log_scale=log_scale,
+                                 gt_transparent=batch["transparent"])
     return fn
 
 

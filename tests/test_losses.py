@@ -66,6 +66,34 @@ def test_global_loss_value_weights_by_inverse_depth():
     assert float(loss[0]) == pytest.approx((0.1 / 1 + 0.4 / 4) / 16, rel=1e-4)
 
 
+def test_transparent_weight_scales_the_global_error_on_transparent_pixels_of_its_label_type():
+    """The 4x4 case above with (0, 3) transparent: TermWeights.transparent = 3 for the
+    synthetic row gives (0.1/1 + 3 * 0.4/4) / 16; the sensor row keeps 1 (its glass depth
+    is the sensor's error), and no mask gives the paper's loss."""
+    K = np.array([[4.0, 0, 2], [0, 4.0, 2], [0, 0, 1]])
+    depth = np.where(np.arange(4)[None, :] < 2, 1.0, 4.0) * np.ones((4, 1))
+    gt = torch.tensor(G.depth_to_points(depth.astype(np.float32), K))[None]
+    pred = gt.clone()
+    pred[0, 0, 0, 2] += 0.1
+    pred[0, 0, 3, 2] += 0.4
+    mask = torch.ones(1, 4, 4, dtype=torch.bool)
+    glass = torch.zeros(1, 4, 4, dtype=torch.bool)
+    glass[0, 0, 3] = True
+    weights = L.override_weights({"synthetic": {"transparent": 3.0}, "sensor": {}})
+    cfg = L.LossConfig(global_align_resolution=2, weights=weights)
+
+    def global_term(label_type, transparent):
+        _, terms = L.total_loss(pred, _logits(mask), gt, mask, label_type, 4.0, cfg,
+                                torch.Generator().manual_seed(0), gt_transparent=transparent)
+        return float(terms["global"])
+
+    assert global_term("synthetic", glass) == pytest.approx((0.1 / 1 + 3 * 0.4 / 4) / 16, rel=1e-4)
+    assert global_term("sensor", glass) == pytest.approx((0.1 / 1 + 0.4 / 4) / 16, rel=1e-4)
+    assert global_term("synthetic", None) == pytest.approx((0.1 / 1 + 0.4 / 4) / 16, rel=1e-4)
+    with pytest.raises(ValueError, match="TermWeights.transparent"):
+        L.TermWeights(transparent=-1.0)
+
+
 def test_point_losses_are_invariant_to_scene_scale():
     """The 1/z weights make the global and local terms unitless: the same scene and error
     three times as far (everything x3) give the same values (without them, 3x the loss)."""
