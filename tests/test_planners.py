@@ -398,6 +398,7 @@ def test_student_onnx_metric_model_is_used_as_is(tmp_path, ramp_onnx):
     assert out.max() < 3.0  # the model's metres, not pulled towards the sensor's 7 m
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")  # the broken model's shift
 def test_student_onnx_mask_off_everywhere_is_unknown_but_broken_numbers_are_an_error(tmp_path, ramp_onnx):
     """A model whose mask says "no surface" on the whole frame (a textureless wall filling the
     view) gives an unknown frame; a model whose numbers are unusable (depth <= 0) is refused."""
