@@ -109,6 +109,7 @@ class TrainConfig:
         for name, (ok, allowed) in checks.items():
             if not ok:
                 raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r} invalid; expected {allowed}")
+        loss_config(self.loss)  # a bad loss field fails here, before a run folder is made
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "config") -> "TrainConfig":
@@ -204,13 +205,22 @@ def _device(cfg: TrainConfig, local_rank: int) -> torch.device:
     return torch.device("cpu")
 
 
+def loss_config(loss: dict):
+    """`TrainConfig.loss` as a `losses.LossConfig`; ValueError naming the bad field."""
+    from optigeo import losses
+    kw = dict(loss)
+    try:
+        if "weights" in kw:
+            kw["weights"] = losses.override_weights(kw["weights"])
+        return losses.LossConfig(**kw)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"TrainConfig.loss: {exc}") from None
+
+
 def _loss_fn(cfg: TrainConfig):
     """(points, logits, batch, step) -> (loss, terms); patch sampling seeded by (seed, step)."""
     from optigeo import losses
-    kw = dict(cfg.loss)
-    if "weights" in kw:
-        kw["weights"] = losses.override_weights(kw["weights"])
-    loss_cfg = losses.LossConfig(**kw)
+    loss_cfg = loss_config(cfg.loss)
 
     def fn(pts, logits, batch, step, log_scale=None):
         gen = torch.Generator(device=pts.device).manual_seed(cfg.seed * 1_000_003 + step)

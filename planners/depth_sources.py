@@ -247,12 +247,11 @@ class AlignedDepth:
     """
 
     def __init__(self, name: str, predict: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]],
-                 tau: float = 0.1, min_valid: int = 200, spec: str = "", align_metric: bool = False) -> None:
+                 tau: float = 0.1, min_valid: int = 200, align_metric: bool = False) -> None:
         if not 0.0 <= tau < 1.0:
             raise ValueError(f"tau: {tau} is outside the allowed range [0, 1)")
         self.name, self._predict, self.tau, self.min_valid = name, predict, tau, int(min_valid)
         self.align_metric = align_metric  # fit metric output to the sensor too, as if affine
-        self.spec = spec or name  # what errors call it
         self.output = "unknown"  # known after the first frame
         self.scale_shift: tuple[float, float] | None = None
 
@@ -338,8 +337,9 @@ def callable_predictor(target: str) -> Callable[[np.ndarray, np.ndarray], tuple[
     return predict
 
 
-def _onnx_predictor(path: str, who: str, spec: str = "") -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]]:
-    """predict(rgb, K) -> (depth with the model's mask applied as NaN, kind)."""
+def _onnx_predictor(path: str, who: str, spec: str) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]]:
+    """predict(rgb, K) -> (depth with the model's mask applied as NaN, kind); `who` names the
+    source in setup errors, `spec` (as the user gave it) in per-frame ones."""
     if not os.path.isfile(path):
         raise ValueError(f"{who} depth source: model file {path!r} does not exist")
     from optigeo.runtime import OnnxDepthModel  # lazy: onnxruntime only when used
@@ -357,7 +357,7 @@ def _onnx_predictor(path: str, who: str, spec: str = "") -> Callable[[np.ndarray
         depth = np.asarray(p.depth, dtype=np.float32)
         # the numbers must be sound where the model predicts; its own mask saying "no surface"
         # everywhere (a textureless frame a hand's width from a wall) is an answer, not a fault
-        check_valid_fraction(depth[y0:y0 + h, x0:x0 + w], kind, spec or who)
+        check_valid_fraction(depth[y0:y0 + h, x0:x0 + w], kind, spec)
         mask = np.asarray(p.mask)
         valid = mask > 0.5 if mask.dtype.kind == "f" else mask.astype(bool)
         return np.where(valid, depth, np.nan).astype(np.float32), kind
@@ -367,7 +367,7 @@ def _onnx_predictor(path: str, who: str, spec: str = "") -> Callable[[np.ndarray
 # ModelSpec.kind -> factory(spec, tau, min_valid) of the source
 def _aligned(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:
     predict = _onnx_predictor(m.target, m.name, m.text) if m.kind == "onnx" else callable_predictor(m.target)
-    return AlignedDepth(m.name, predict, tau, min_valid, spec=m.text, align_metric=m.name == ALIGNED_STUDENT)
+    return AlignedDepth(m.name, predict, tau, min_valid, align_metric=m.name == ALIGNED_STUDENT)
 
 
 def _checkpoint(m: ModelSpec, tau: float, min_valid: int) -> DepthSource:

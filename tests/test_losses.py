@@ -50,16 +50,22 @@ def _grid_points(h: int, w: int, z) -> torch.Tensor:
 # --------------------------------------------------------------- values by hand
 
 
-def test_global_loss_value_weights_by_inverse_depth():
-    """4x4, left half at z = 1, right half at z = 4; the 2x2 alignment grid (pixels (1|3, 1|3))
-    is exact, so s* = 1, t* = 0 and the loss is the 1/z-weighted L1 error elsewhere:
-    +0.1 m in z at (0, 0) (z = 1) and +0.4 m at (0, 3) (z = 4): (0.1/1 + 0.4/4) / 16."""
+def _two_depth_case() -> tuple[torch.Tensor, torch.Tensor]:
+    """(pred, gt) 4x4 (focal 4): left half at z = 1, right half at z = 4; pred is gt with
+    +0.1 m in z at (0, 0) and +0.4 m at (0, 3), off the 2x2 alignment grid (1|3, 1|3)."""
     K = np.array([[4.0, 0, 2], [0, 4.0, 2], [0, 0, 1]])
     depth = np.where(np.arange(4)[None, :] < 2, 1.0, 4.0) * np.ones((4, 1))
     gt = torch.tensor(G.depth_to_points(depth.astype(np.float32), K))[None]
     pred = gt.clone()
     pred[0, 0, 0, 2] += 0.1
     pred[0, 0, 3, 2] += 0.4
+    return pred, gt
+
+
+def test_global_loss_value_weights_by_inverse_depth():
+    """The two-depth case: the 2x2 alignment grid is exact, so s* = 1, t* = 0 and the loss
+    is the 1/z-weighted L1 error elsewhere: (0.1/1 + 0.4/4) / 16."""
+    pred, gt = _two_depth_case()
     cfg = L.LossConfig(global_align_resolution=2)
     loss, scale = L.global_loss(pred, gt, torch.ones(1, 4, 4, dtype=torch.bool), cfg)
     assert float(scale[0]) == pytest.approx(1.0, abs=1e-6)
@@ -67,15 +73,10 @@ def test_global_loss_value_weights_by_inverse_depth():
 
 
 def test_transparent_weight_scales_the_global_error_on_transparent_pixels_of_its_label_type():
-    """The 4x4 case above with (0, 3) transparent: TermWeights.transparent = 3 for the
+    """The two-depth case with (0, 3) transparent: TermWeights.transparent = 3 for the
     synthetic row gives (0.1/1 + 3 * 0.4/4) / 16; the sensor row keeps 1 (its glass depth
     is the sensor's error), and no mask gives the paper's loss."""
-    K = np.array([[4.0, 0, 2], [0, 4.0, 2], [0, 0, 1]])
-    depth = np.where(np.arange(4)[None, :] < 2, 1.0, 4.0) * np.ones((4, 1))
-    gt = torch.tensor(G.depth_to_points(depth.astype(np.float32), K))[None]
-    pred = gt.clone()
-    pred[0, 0, 0, 2] += 0.1
-    pred[0, 0, 3, 2] += 0.4
+    pred, gt = _two_depth_case()
     mask = torch.ones(1, 4, 4, dtype=torch.bool)
     glass = torch.zeros(1, 4, 4, dtype=torch.bool)
     glass[0, 0, 3] = True

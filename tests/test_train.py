@@ -64,6 +64,15 @@ def test_config_rejects_bad_values(field, value, tmp_path):
         _cfg(tmp_path, tmp_path / "o", **{field: value})
 
 
+@pytest.mark.parametrize("loss,match", [({"weights": {"synthetic": {"transparent": -1}}}, "TermWeights.transparent"),
+                                        ({"weights": {"synthetic": {"nope": 1}}}, "nope"),
+                                        ({"trunc": 0}, "LossConfig.trunc"), ({"bogus": 1}, "bogus")])
+def test_config_rejects_a_bad_loss_before_any_run_folder(loss, match, tmp_path):
+    with pytest.raises(ValueError, match=match):
+        _cfg(tmp_path, tmp_path / "o", loss=loss)
+    assert not (tmp_path / "o").exists()
+
+
 def test_config_rejects_unknown_model_and_fields(tmp_path):
     with pytest.raises(ValueError, match="optigeo-r18"):
         _cfg(tmp_path, tmp_path / "o", model="nope")

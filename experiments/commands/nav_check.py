@@ -70,7 +70,6 @@ def frame_counts(pred: np.ndarray, truth: np.ndarray, K: np.ndarray, T_world_cam
         marks = returned & in_height_band(p, cfg) & in_marking_range(p, origin, cfg)
         floor = known & (t[..., 2] < FLOOR_Z) & in_marking_range(t, origin, cfg)
         obstacle = known & in_height_band(t, cfg) & in_marking_range(t, origin, cfg)
-    with np.errstate(invalid="ignore"):
         hit = marks & (np.linalg.norm((p - t)[..., :2], axis=-1) <= HIT_TOL)
     glass = obstacle & (np.zeros_like(obstacle) if transparent is None else transparent)
     return {"floor_px": int(floor.sum()), "phantom_px": int((floor & marks).sum()),

@@ -291,13 +291,13 @@ def _finetune(d, where: str, student: TrainSpec, data: set[str]) -> tuple[tuple[
     rehab = items[0].get("rehab")
     if rehab is not None and rehab not in data:
         raise ValueError(f"{where}.rehab: must name one of {sorted(data)}")
+    same = ("model", "model_overrides")
     stages = []
     for i, ft in enumerate(items):
         at = where if isinstance(d, dict) else f"{where}[{i}]"
         if i > 0 and ft.get("rehab", rehab) != rehab:
             raise ValueError(f"{at}.rehab: a later stage may only repeat the first stage's ({rehab!r})")
         spec = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, at, data | {REHAB_NAME})
-        same = ("model", "model_overrides")
         if any(spec.train.get(k) != student.train.get(k) for k in same):
             raise ValueError(f"{at}.train: {list(same)} must be the student's (it starts from its weights)")
         stages.append(spec)
