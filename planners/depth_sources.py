@@ -182,10 +182,13 @@ def source_identity(spec: str) -> dict:
 
 class DepthSource(Protocol):
     """name: spec name; output: what the underlying model predicts (see OUTPUT_KINDS);
-    calling it returns metric depth (H, W) float32, 0 = unknown."""
+    calling it returns metric depth (H, W) float32, 0 = unknown. reads_sensor: whether it
+    reads obs.sensor_depth (when not, the loop skips the sensor model, ~12 ms a frame for
+    the parametric D435 and seconds for d435-pbr); a source without it is taken to read it."""
 
     name: str
     output: str
+    reads_sensor: bool
 
     def __call__(self, obs: Obs) -> np.ndarray: ...
 
@@ -215,7 +218,7 @@ def _unknown_to_zero(depth: np.ndarray) -> np.ndarray:
 class SensorDepth:
     """The depth sensor's output (0 = no return), copied."""
 
-    name, output = "sensor", "metric"
+    name, output, reads_sensor = "sensor", "metric", True
 
     def __call__(self, obs: Obs) -> np.ndarray:
         if obs.sensor_depth is None:
@@ -226,7 +229,7 @@ class SensorDepth:
 class OracleDepth:
     """Ground-truth depth with +inf (no surface) mapped to 0, times `scale` (1 = the truth)."""
 
-    name, output = "oracle", "metric"
+    name, output, reads_sensor = "oracle", "metric", False
 
     def __init__(self, scale: float = 1.0) -> None:
         self.scale = np.float32(scale)
@@ -243,7 +246,8 @@ class AlignedDepth:
     metric output too with align_metric).
 
     tau: trimming fraction of the residual-trimmed fit; min_valid: fewest valid sensor
-    pixels to fit a new scale/shift.
+    pixels to fit a new scale/shift. A predictor with an `output_kind` attribute says
+    what it returns before its first frame (an ONNX model's metadata does).
     """
 
     def __init__(self, name: str, predict: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, str]],
@@ -254,6 +258,7 @@ class AlignedDepth:
         self.align_metric = align_metric  # fit metric output to the sensor too, as if affine
         self.output = "unknown"  # known after the first frame
         self.scale_shift: tuple[float, float] | None = None
+        self.reads_sensor = align_metric or getattr(predict, "output_kind", None) != "metric"
 
     def __call__(self, obs: Obs) -> np.ndarray:
         if obs.rgb is None:
@@ -361,6 +366,7 @@ def _onnx_predictor(path: str, who: str, spec: str) -> Callable[[np.ndarray, np.
         mask = np.asarray(p.mask)
         valid = mask > 0.5 if mask.dtype.kind == "f" else mask.astype(bool)
         return np.where(valid, depth, np.nan).astype(np.float32), kind
+    predict.output_kind = "affine" if model.output_type != "metric" else "metric"
     return predict
 
 

@@ -34,7 +34,7 @@ class Observation:
     part of it as a `planners.Obs` (experiments.study.episode builds one)."""
 
     frame: Frame
-    sensor_depth: np.ndarray  # float32, 0.0 = no return
+    sensor_depth: np.ndarray | None  # float32, 0.0 = no return; None = sensor not simulated
     pose: tuple[float, float, float]
     time: float
 
@@ -97,11 +97,13 @@ class Simulator:
                 break
         return self.collision
 
-    def observe(self) -> Observation:
-        """Render the robot camera and run the sensor model on it."""
+    def observe(self, sensor: bool = True) -> Observation:
+        """Render the robot camera and run the sensor model on it (sensor=False: skip the
+        sensor model, sensor_depth None; its noise stream is then not drawn, which changes
+        nothing for a run that never reads the sensor)."""
         mujoco.mj_forward(self.model, self.data)
         frame = self.renderer.render(self.data)
-        depth = self.sensor.measure_in_scene(frame, self.model, self.data, self.camera, self.rng)
+        depth = self.sensor.measure_in_scene(frame, self.model, self.data, self.camera, self.rng) if sensor else None
         return Observation(frame, depth, self.pose, self.time)
 
     def _first_contact(self) -> Collision | None:

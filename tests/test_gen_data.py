@@ -105,9 +105,36 @@ def test_robot_pose_is_the_study_robots_camera_mount(sets, tmp_path):
     assert json.loads((tmp_path / "robot" / "gen_config.json").read_text())["pose"] == "robot"
 
 
+def test_approach_pose_stands_near_glass_and_faces_it(tmp_path):
+    from scipy import ndimage
+
+    from experiments.datagen.gen_data import APPROACH_RANGE
+    from sim.robot import RobotConfig
+    from worlds import build_world
+    from worlds.static_map import footprint_map, glass_map
+
+    assert _gen(tmp_path / "near", "--pose", "approach", "--worlds", "glass_partition", "--frames", "6",
+                "--views-per-world", "6") == 0
+    frames = [read_frame(d) for d in read_index(tmp_path / "near")]
+    world = build_world("glass_partition", frames[0].meta["seed"])
+    truth = footprint_map(world.model)
+    glass = glass_map(world.model, truth).occupied
+    to_glass = ndimage.distance_transform_edt(~glass) * truth.resolution
+    for f in frames:
+        T = np.asarray(f.meta["T_world_cam"])
+        assert T[2, 3] == pytest.approx(RobotConfig().camera_z, abs=1e-9)
+        row, col = truth.world_to_cell(T[0, 3], T[1, 3])
+        assert to_glass[row, col] <= APPROACH_RANGE[1] + truth.resolution
+        assert not truth.occupied[row, col]
+    # facing glass: most views see a good share of it
+    assert np.mean([f.masks["transparent"].mean() > 0.05 for f in frames]) >= 0.5
+
+
 @pytest.mark.parametrize("bad,match", [(["--worlds", "nowhere"], "nowhere"), (["--sensor", "kinect9"], "kinect9"),
                                        (["--seed", "5"], "seed"), (["--frames", "0"], "frames"),
                                        (["--pose", "robot", "--worlds", "glass_door,tabletop_glassware"],
+                                        "tabletop_glassware"),
+                                       (["--pose", "approach", "--worlds", "tabletop_glassware"],
                                         "tabletop_glassware")])
 def test_bad_input_creates_nothing(tmp_path, capsys, bad, match):
     out = tmp_path / "parent" / "out"

@@ -411,6 +411,18 @@ def test_student_onnx_mask_off_everywhere_is_unknown_but_broken_numbers_are_an_e
         make_depth_source(f"student:{broken}")(Obs(rgb, None, None, K))
 
 
+def test_sources_say_whether_they_read_the_sensor(tmp_path, ramp_onnx, custom_module):
+    """Only a source that never reads obs.sensor_depth lets the loop skip the sensor model."""
+    metric = ramp_onnx(tmp_path / "ramp_metric.onnx", "metric")
+    affine = ramp_onnx(tmp_path / "ramp.onnx", "affine")
+    reads = {spec: make_depth_source(spec).reads_sensor for spec in (
+        "sensor", "oracle", f"student:{metric}", f"student-aligned:{metric}", f"student:{affine}",
+        "custom:fake_depth_models:metric")}
+    assert reads == {"sensor": True, "oracle": False, f"student:{metric}": False,
+                     f"student-aligned:{metric}": True, f"student:{affine}": True,
+                     "custom:fake_depth_models:metric": True}  # a callable may read it: assumed to
+
+
 def test_student_aligned_fits_even_a_metric_model_to_the_sensor(tmp_path, ramp_onnx):
     """student-aligned:M.onnx: the sensor-anchored trimmed scale-shift of an affine student,
     applied to a metric one (the study's `student-aligned` row)."""

@@ -319,3 +319,26 @@ def test_one_model_as_is_and_aligned_are_two_sources(monkeypatch):
     ids = validate(StudyConfig(scenes=("glass_door",), sources=("student", "student-aligned"), trials=1))
     assert set(ids) == {"student", "student-aligned"}
     assert ids["student"]["sha256"] == ids["student-aligned"]["sha256"]
+
+
+def test_skipping_the_unread_sensor_changes_no_trial(monkeypatch):
+    """The shipped student never reads the sensor, so its trials skip the sensor model; a
+    trial that simulates it anyway (as a video does) is the same trial."""
+    from experiments.study.episode import Episode
+    from experiments.study.trial import TrialConfig
+
+    monkeypatch.chdir(ROOT)
+    runs = []
+    for simulate in (None, True):
+        ep = Episode("glass_door", 3, "student", TrialConfig(), simulate_sensor=simulate)
+        poses, sensed = [], []
+        for _ in range(20):
+            depth, K, T = ep.perceive()
+            if depth is not None:
+                sensed.append(ep.last_observation.sensor_depth is not None)
+            ep.advance(ep.navigate(depth, K, T))
+            poses.append(ep.pose)
+        ep.close()
+        runs.append((poses, sensed))
+    assert runs[0][0] == runs[1][0]
+    assert not any(runs[0][1]) and all(runs[1][1])

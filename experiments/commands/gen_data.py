@@ -23,8 +23,9 @@ def add_arguments(parser) -> None:
                         help="what depth.npy holds: the rendered truth (label_type synthetic) or the "
                              "sensor's depth (label_type sensor); the truth is always kept as depth_truth.npy")
     parser.add_argument("--pose", default=d.pose, choices=POSES,
-                        help="robot-view cameras: varied heights and pitch, or exactly the study robot's "
-                             "camera mount (for a metric model fine-tuned to it)")
+                        help="robot-view cameras: varied heights and pitch; exactly the study robot's "
+                             "camera mount (for a metric model fine-tuned to it); or that mount "
+                             "0.25-2.5 m from glass, facing it (approach)")
 
 
 def run(args) -> int:

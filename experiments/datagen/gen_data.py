@@ -4,7 +4,10 @@ Frames come in groups of `views_per_world` from one seeded world. Study scenes a
 the indoor generator are seen from robot-like poses, facing glass more often than not:
 `pose="varied"` puts the camera 0.25-0.40 m above the floor with a little pitch, for a
 model not tied to one rig; `pose="robot"` exactly at the study robot's camera mount
-(`sim.robot.RobotConfig`), for a metric model fine-tuned to that camera. The tabletop
+(`sim.robot.RobotConfig`), for a metric model fine-tuned to that camera; `pose="approach"`
+at that mount too, but standing 0.25-2.5 m from glass (inside the costmap's marking range)
+and facing a random cell of it, head-on to grazing: the views a robot has while it drives up
+to and along a pane, where a missed frame clears the pane from its costmap. The tabletop
 generator is seen from its own views.
 Frame i's world seed and pose come from (base seed, i) alone, so any subset of a
 dataset can be regenerated bit for bit, and a rerun skips finished frames.
@@ -40,7 +43,7 @@ TRAINING_SEEDS = range(1_000_000_000, 1_500_000_000)  # world seeds of training 
 HELDOUT_SEEDS = range(1_500_000_000, 2_000_000_000)  # world seeds of held-out benchmark splits
 SEED_RANGES = {"train": TRAINING_SEEDS, "heldout": HELDOUT_SEEDS}
 LABEL_TYPES = {"truth": "synthetic", "sensor": "sensor"}  # --label -> the frames' label_type
-POSES = ("varied", "robot")
+POSES = ("varied", "robot", "approach")
 COMMAND = "gen-data"
 ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json", "frames")
 
@@ -53,7 +56,8 @@ class GenConfig:
     seed: base world seed; group g uses world seed `seed + g`, all inside one of SEED_RANGES.
     sensor: a frame-based sensor preset (sim.sensors), simulated for every frame.
     pose: "varied" (camera 0.25-0.40 m high, pitch ~ N(0, 0.08 rad)) or "robot" (the study
-        robot's camera height and pitch); robot-view worlds only.
+        robot's camera height and pitch) or "approach" (that mount, 0.25-2.5 m from glass,
+        facing it); "robot" and "approach" take robot-view worlds only.
     """
 
     worlds: tuple[str, ...] = DEFAULT_WORLDS
@@ -78,8 +82,8 @@ class GenConfig:
         if self.pose not in POSES:
             raise ValueError(f"pose={self.pose!r}: expected one of {list(POSES)}")
         fixed_view = [w for w in self.worlds if w not in ROBOT_VIEW_WORLDS]
-        if self.pose == "robot" and fixed_view:
-            raise ValueError(f"pose='robot' needs robot-view worlds ({', '.join(ROBOT_VIEW_WORLDS)}); "
+        if self.pose != "varied" and fixed_view:
+            raise ValueError(f"pose={self.pose!r} needs robot-view worlds ({', '.join(ROBOT_VIEW_WORLDS)}); "
                              f"{', '.join(fixed_view)} are seen from their own views")
         seed_split(self.seed, self.groups)
 
@@ -148,7 +152,47 @@ def _robot_poses(world, n: int, rng: np.random.Generator, pose: str) -> list[np.
     return poses
 
 
+APPROACH_RANGE = (0.25, 2.5)  # m from the nearest glass cell; 2.5 = CostmapConfig.obstacle_max_range
+APPROACH_YAW_SD = 0.6  # rad around the bearing of the glass cell faced: head-on to grazing
+
+
+def _approach_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Robot-mount camera poses in free space APPROACH_RANGE from glass, each facing a random
+    glass cell (robot poses when no free space lies that close to glass)."""
+    from scipy import ndimage
+
+    from sim.robot import RobotConfig
+    from worlds.geometry import look_at
+    from worlds.static_map import footprint_map, glass_map
+
+    truth = footprint_map(world.model)
+    glass = glass_map(world.model, truth).occupied
+    res = truth.resolution
+    clear = ndimage.distance_transform_edt(~truth.occupied) * res > APPROACH_RANGE[0]
+    to_glass = ndimage.distance_transform_edt(~glass) * res
+    rows, cols = np.nonzero(clear & (to_glass <= APPROACH_RANGE[1]))
+    if not len(rows):  # no glass, or none with free space in range
+        return _robot_poses(world, n, rng, "robot")
+    glass_rows, glass_cols = np.nonzero(glass)
+    mount = RobotConfig()
+    poses = []
+    for _ in range(n):
+        k, j = rng.integers(len(rows)), rng.integers(len(glass_rows))
+        x = truth.origin[0] + (cols[k] + rng.uniform()) * res
+        y = truth.origin[1] + (rows[k] + rng.uniform()) * res
+        gx = truth.origin[0] + (glass_cols[j] + 0.5) * res
+        gy = truth.origin[1] + (glass_rows[j] + 0.5) * res
+        yaw = math.atan2(gy - y, gx - x) + rng.normal(0.0, APPROACH_YAW_SD)
+        pitch = mount.camera_pitch
+        eye = np.array([x, y, mount.camera_z])
+        target = eye + np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)])
+        poses.append(look_at(eye, target))
+    return poses
+
+
 def _group_poses(world, name: str, n: int, rng: np.random.Generator, pose: str) -> list[np.ndarray]:
+    if name in ROBOT_VIEW_WORLDS and pose == "approach":
+        return _approach_poses(world, n, rng)
     if name in ROBOT_VIEW_WORLDS:
         return _robot_poses(world, n, rng, pose)
     views = list(world.views)

@@ -104,7 +104,8 @@ class GlassNavEnv(gym.Env):
             world_seed = int(self.np_random.integers(TRAIN_SEED_LO, TRAIN_SEED_HI))
         replace(self.cfg, scene=scene, world_seed=world_seed)  # validates the options
         self.close()
-        self.episode = Episode(scene, int(world_seed), self.cfg.source, self.trial_cfg)
+        self.episode = Episode(scene, int(world_seed), self.cfg.source, self.trial_cfg,
+                               simulate_sensor=True if self.render_mode == "rgb_array" else None)
         clearance = self.cfg.nav.robot.circumscribed_radius
         self._potential = episode_potential(self.cfg.progress, self.episode, clearance)
         self._distance = self._potential(*self.episode.pose[:2])

@@ -36,13 +36,17 @@ if TYPE_CHECKING:
 class Episode:
     """Build the world of `scene` at `seed`, a `source_spec` depth source and the navigator.
 
+    simulate_sensor: run the sensor model on every frame (True: for a video that shows it),
+    or None: only when the source reads it (`DepthSource.reads_sensor`).
     Raises ValueError for an unknown scene, source or sensor preset (before any rendering).
     """
 
-    def __init__(self, scene: str, seed: int, source_spec: str, cfg: TrialConfig) -> None:
+    def __init__(self, scene: str, seed: int, source_spec: str, cfg: TrialConfig,
+                 simulate_sensor: bool | None = None) -> None:
         self.cfg = cfg
         self.world = build_world(scene, seed)
         self.source = make_depth_source(source_spec)
+        self.simulate_sensor = simulate_sensor or getattr(self.source, "reads_sensor", True)
         self.sim = Simulator(self.world, cfg.sensor_config(), CameraSpec(cfg.width, cfg.height, cfg.fovy_deg),
                              seed=seed)
         self.nav = Navigator(cfg.nav, self.world.static_map, self.world.goal, seed=seed)
@@ -71,7 +75,7 @@ class Episode:
         perception tick (every `frame_every`-th control tick), else (None, None, None)."""
         if self.steps % self.frame_every:
             return None, None, None
-        obs = self.sim.observe()
+        obs = self.sim.observe(sensor=self.simulate_sensor)
         self.last_observation = obs
         frame = obs.frame
         depth = self.source(Obs(frame.rgb, obs.sensor_depth, frame.depth, frame.K))

@@ -198,7 +198,7 @@ def policy_driver(cfg: TrialConfig, loader: PolicyLoader | None = None):
 
 def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: TrialConfig, video_path,
          driver) -> None:
-    episode = Episode(scene, seed, source_spec, cfg)
+    episode = Episode(scene, seed, source_spec, cfg, simulate_sensor=True if video_path else None)
     video = _Video(video_path) if video_path else None
     record.shortest_path = round(episode.shortest_path(), 4)
     nav = episode.nav
