@@ -40,7 +40,13 @@ LEVELS = (4, 16, 64)
 class TermWeights:
     """Weights (lambda) of one label type; local_L weights the level-L patch loss;
     `transparent` multiplies the global term's error on transparent-object pixels (ours,
-    not the paper's: 1 is its loss; for labels whose glass depth is the truth)."""
+    not the paper's: 1 is its loss; for labels whose glass depth is the truth).
+    `confidence` (ours; 0 = off, the paper's mask): a relative depth error, |z - z_gt| / z_gt
+    of the model's own depth as predicted (detached, metric for a metric model), above
+    which a labelled pixel is a mask negative: the mask then says where the depth can be
+    trusted, and a pixel it does not trust is unknown in the loop, which clears nothing in
+    Nav2's costmap, instead of a wrong far return that clears a pane marked before. For
+    labels that are the truth."""
 
     global_: float = 1.0
     local_4: float = 1.0
@@ -51,6 +57,7 @@ class TermWeights:
     mask: float = 0.1
     metric: float = 1.0  # metric scale loss; used only by models with a scale head
     transparent: float = 1.0
+    confidence: float = 0.0
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
@@ -416,9 +423,15 @@ def total_loss(pred_points: Tensor, pred_mask_logits: Tensor, gt_points: Tensor,
             if bool((wl > 0).any()):
                 terms[f"local_{level}"] = local_loss(pred, gt, m, focal, level, cfg, gscale, generator)
                 weighted[f"local_{level}"] = wl
+        positive, negative = m, sky
+        wconf = wvec(lambda x: x.confidence)
+        if bool((wconf > 0).any()):
+            z, z_gt = pred[..., 2].detach(), gt[..., 2]
+            wrong = m & (wconf[:, None, None] > 0) & ((z - z_gt).abs() > wconf[:, None, None] * z_gt)
+            positive, negative = m & ~wrong, sky | wrong
         optional = {"normal": lambda: normal_loss(pred, gt, m, cfg.angle_beta_deg),
                     "edge": lambda: edge_loss(pred, gt, m, cfg.angle_beta_deg),
-                    "mask": lambda: mask_loss(logits, m, sky, cfg.mask_loss)}
+                    "mask": lambda: mask_loss(logits, positive, negative, cfg.mask_loss)}
         if log_scale is not None:
             optional["metric"] = lambda: metric_scale_loss(log_scale.float(), gscale)
         for name, fn in optional.items():

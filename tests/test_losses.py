@@ -95,6 +95,28 @@ def test_transparent_weight_scales_the_global_error_on_transparent_pixels_of_its
         L.TermWeights(transparent=-1.0)
 
 
+def test_confidence_makes_the_pixels_the_model_gets_wrong_mask_negatives():
+    """The two-depth case with (0, 3) predicted 30% too far: TermWeights.confidence = 0.2 for
+    the synthetic row makes that pixel (and only it: (0, 0) is 10% off) a negative of the mask
+    loss; 0 (the paper's mask, and the sensor row) keeps every labelled pixel a positive."""
+    pred, gt = _two_depth_case()
+    pred[0, 0, 3, 2] += 0.8  # 1.2 m off at 4 m
+    mask = torch.ones(1, 4, 4, dtype=torch.bool)
+    cfg = L.LossConfig(global_align_resolution=2,
+                       weights=L.override_weights({"synthetic": {"confidence": 0.2}, "sensor": {}}))
+
+    def mask_term(label_type):
+        logits = torch.full((1, 4, 4), 5.0)
+        _, terms = L.total_loss(pred, logits, gt, mask, label_type, 4.0, cfg, torch.Generator().manual_seed(0))
+        return float(terms["mask"])
+
+    sure, wrong = math.log1p(math.exp(-5.0)), 5.0 + math.log1p(math.exp(-5.0))  # BCE of logit 5 at 1 / at 0
+    assert mask_term("synthetic") == pytest.approx((15 * sure + wrong) / 16, rel=1e-5)
+    assert mask_term("rehabilitated") == pytest.approx(sure, rel=1e-5)  # default: confidence 0
+    with pytest.raises(ValueError, match="TermWeights.confidence"):
+        L.TermWeights(confidence=float("nan"))
+
+
 def test_point_losses_are_invariant_to_scene_scale():
     """The 1/z weights make the global and local terms unitless: the same scene and error
     three times as far (everything x3) give the same values (without them, 3x the loss)."""
