@@ -342,3 +342,20 @@ def test_skipping_the_unread_sensor_changes_no_trial(monkeypatch):
         runs.append((poses, sensed))
     assert runs[0][0] == runs[1][0]
     assert not any(runs[0][1]) and all(runs[1][1])
+
+
+def test_trace_follows_the_studys_trial():
+    """The trace runs the study's trial (same outcome as run_trial); the oracle sees every
+    glass pixel in range, and the pane it sees is marked."""
+    import io
+
+    from experiments.study.trace import trace
+    from experiments.study.trial import TrialConfig, run_trial
+
+    out = io.StringIO()
+    outcome = trace("glass_door", 0, "oracle", out=out)
+    assert outcome == run_trial("glass_door", 0, "oracle", TrialConfig()).outcome == "success"
+    ticks = [line for line in out.getvalue().splitlines() if line.startswith("t=")]
+    seen = [line.split("seen=")[1].split()[0] for line in ticks]
+    assert ticks and set(seen) <= {"1.00", "nan"} and "1.00" in seen
+    assert max(int(line.split("marked=")[1]) for line in ticks) > 0
