@@ -18,16 +18,16 @@ import sys
 
 import numpy as np
 
+from experiments.study.episode import Episode
+from experiments.study.trial import TrialConfig, trial_seed
+from worlds.static_map import glass_map
+
 SEEN_TOLERANCE = 0.15  # a glass pixel is seen when the source's depth is within this share of the pane's
 
 
 def trace(scene: str, trial: int, source: str, base_seed: int = 0, out=sys.stdout) -> str:
     """Run the trial, print a line per perception tick to `out`; return its outcome as the
     study files it ("success", "collision with GEOM", "gave_up", "timeout")."""
-    from experiments.study.episode import Episode
-    from experiments.study.trial import TrialConfig, trial_seed
-    from worlds.static_map import glass_map
-
     cfg = TrialConfig()
     max_range = cfg.nav.costmap.obstacle_max_range
     ep = Episode(scene, trial_seed(base_seed, trial), source, cfg)
