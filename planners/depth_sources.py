@@ -353,11 +353,12 @@ def _onnx_predictor(path: str, who: str, spec: str) -> Callable[[np.ndarray, np.
     # when trials run in parallel processes
     model = OnnxDepthModel(path, threads=1)
 
+    kind = "affine" if model.output_type in ("affine", "scale_invariant", "affine_invariant") else model.output_type
+    if kind not in OUTPUT_KINDS:
+        raise ValueError(f"{who} depth source: model output_type {model.output_type!r} is not one of {OUTPUT_KINDS}")
+
     def predict(rgb: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, str]:
         p = model.infer(rgb, K)
-        kind = "affine" if p.output_type in ("affine", "scale_invariant", "affine_invariant") else p.output_type
-        if kind not in OUTPUT_KINDS:
-            raise ValueError(f"{who} depth source: model output_type {p.output_type!r} is not one of {OUTPUT_KINDS}")
         y0, x0, h, w = model.crop_box(*rgb.shape[:2])
         depth = np.asarray(p.depth, dtype=np.float32)
         # the numbers must be sound where the model predicts; its own mask saying "no surface"
@@ -366,7 +367,7 @@ def _onnx_predictor(path: str, who: str, spec: str) -> Callable[[np.ndarray, np.
         mask = np.asarray(p.mask)
         valid = mask > 0.5 if mask.dtype.kind == "f" else mask.astype(bool)
         return np.where(valid, depth, np.nan).astype(np.float32), kind
-    predict.output_kind = "affine" if model.output_type != "metric" else "metric"
+    predict.output_kind = kind
     return predict
 
 

@@ -359,3 +359,13 @@ def test_trace_follows_the_studys_trial():
     seen = [line.split("seen=")[1].split()[0] for line in ticks]
     assert ticks and set(seen) <= {"1.00", "nan"} and "1.00" in seen
     assert max(int(line.split("marked=")[1]) for line in ticks) > 0
+
+
+@pytest.mark.parametrize("argv,message", [([], "expected"), (["glass_door", "x", "oracle"], "expected"),
+                                          (["nowhere", "0", "oracle"], "unknown world 'nowhere'")])
+def test_trace_bad_input_is_one_line_exit_2(argv, message, capsys):
+    from experiments.study.trace import main as trace_main
+
+    assert trace_main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

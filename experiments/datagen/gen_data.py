@@ -118,7 +118,6 @@ def _robot_poses(world, n: int, rng: np.random.Generator, pose: str) -> list[np.
     import mujoco
 
     from sim.robot import RobotConfig
-    from worlds.geometry import look_at
     from worlds.optics import CLASS_INDEX, geom_classes
     from worlds.static_map import footprint_map
 
@@ -146,10 +145,17 @@ def _robot_poses(world, n: int, rng: np.random.Generator, pose: str) -> list[np.
         pitch = rng.normal(0.0, 0.08)
         if pose == "robot":
             z, pitch = mount.camera_z, mount.camera_pitch
-        eye = np.array([x, y, z])
-        target = eye + np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)])
-        poses.append(look_at(eye, target))
+        poses.append(_camera_pose(x, y, z, yaw, pitch))
     return poses
+
+
+def _camera_pose(x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
+    """T_world_cam of a camera at (x, y, z) looking along yaw, pitched down by pitch."""
+    from worlds.geometry import look_at
+
+    eye = np.array([x, y, z])
+    return look_at(eye, eye + np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch),
+                                        -math.sin(pitch)]))
 
 
 APPROACH_RANGE = (0.25, 2.5)  # m from the nearest glass cell; 2.5 = CostmapConfig.obstacle_max_range
@@ -162,7 +168,6 @@ def _approach_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]
     from scipy import ndimage
 
     from sim.robot import RobotConfig
-    from worlds.geometry import look_at
     from worlds.static_map import footprint_map, glass_map
 
     truth = footprint_map(world.model)
@@ -183,18 +188,13 @@ def _approach_poses(world, n: int, rng: np.random.Generator) -> list[np.ndarray]
         gx = truth.origin[0] + (glass_cols[j] + 0.5) * res
         gy = truth.origin[1] + (glass_rows[j] + 0.5) * res
         yaw = math.atan2(gy - y, gx - x) + rng.normal(0.0, APPROACH_YAW_SD)
-        pitch = mount.camera_pitch
-        eye = np.array([x, y, mount.camera_z])
-        target = eye + np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)])
-        poses.append(look_at(eye, target))
+        poses.append(_camera_pose(x, y, mount.camera_z, yaw, mount.camera_pitch))
     return poses
 
 
 def _group_poses(world, name: str, n: int, rng: np.random.Generator, pose: str) -> list[np.ndarray]:
-    if name in ROBOT_VIEW_WORLDS and pose == "approach":
-        return _approach_poses(world, n, rng)
     if name in ROBOT_VIEW_WORLDS:
-        return _robot_poses(world, n, rng, pose)
+        return _approach_poses(world, n, rng) if pose == "approach" else _robot_poses(world, n, rng, pose)
     views = list(world.views)
     return [views[i % len(views)] for i in range(n)]
 

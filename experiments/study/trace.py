@@ -7,8 +7,8 @@ the source puts within 15% of the pane (`seen`, the rest read the room behind it
 unknown), and how many of the glass cells of the world's footprint the navigator's global
 costmap (the default `nav2` profile's) holds marked after the update. A pane marked from
 far away and then cleared by frames that miss it shows as `seen` dropping and `marked`
-falling to 0 before the collision. The trial is the study's (`trial_seed`, default `TrialConfig`), so its outcome
-is the study's row.
+falling to 0 before the collision. The trial is the study's (`run_trial` with the default
+`TrialConfig`), so its outcome is the study's row.
 """
 
 from __future__ import annotations
@@ -18,55 +18,57 @@ import sys
 
 import numpy as np
 
-from experiments.study.episode import Episode
-from experiments.study.trial import TrialConfig, trial_seed
+from experiments.study.trial import TrialConfig, run_trial
 from worlds.static_map import glass_map
 
 SEEN_TOLERANCE = 0.15  # a glass pixel is seen when the source's depth is within this share of the pane's
 
 
 def trace(scene: str, trial: int, source: str, base_seed: int = 0, out=sys.stdout) -> str:
-    """Run the trial, print a line per perception tick to `out`; return its outcome as the
-    study files it ("success", "collision with GEOM", "gave_up", "timeout")."""
+    """Run the study's trial (`run_trial`), print a line per perception tick to `out`;
+    return its outcome ("success", "collision with GEOM", "gave_up", "timeout", "error: ...")."""
     cfg = TrialConfig()
     max_range = cfg.nav.costmap.obstacle_max_range
-    ep = Episode(scene, trial_seed(base_seed, trial), source, cfg)
-    try:
-        glass = glass_map(ep.world.model, ep.world.static_map).occupied
-        print(f"{scene} trial {trial} ({source}): {int(glass.sum())} glass cells", file=out)
-        while True:
-            depth, K, T = ep.perceive()
-            collision = ep.advance(ep.navigate(depth, K, T))
-            if depth is not None:
-                frame = ep.last_observation.frame
-                near = frame.mask("transparent") & (frame.depth < max_range)
-                seen = float("nan")
-                if near.any():
-                    d, pane = depth[near], frame.depth[near]
-                    seen = float(np.mean((d > 0) & (np.abs(d - pane) <= SEEN_TOLERANCE * pane)))
-                marked = int((ep.nav.costmap.obstacles.grid & glass).sum())
-                x, y, yaw = ep.pose
-                print(f"t={ep.time:5.1f} pose=({x:.2f}, {y:.2f}, {math.degrees(yaw):6.1f} deg) "
-                      f"glass_px={int(near.sum()):6d} seen={seen:.2f} marked={marked}", file=out)
-            if collision is not None:
-                return f"collision with {collision.geom}"
-            if ep.nav.status in ("succeeded", "failed"):
-                return "success" if ep.nav.status == "succeeded" else "gave_up"
-            if ep.time >= cfg.time_limit:
-                return "timeout"
-    finally:
-        ep.close()
+    glass = []  # the world's glass cells, taken from the first frame's episode
+
+    def on_frame(ep, depth):
+        if not glass:
+            glass.append(glass_map(ep.world.model, ep.world.static_map).occupied)
+            print(f"{scene} trial {trial} ({source}): {int(glass[0].sum())} glass cells", file=out)
+        frame = ep.last_observation.frame
+        near = frame.mask("transparent") & (frame.depth < max_range)
+        seen = float("nan")
+        if near.any():
+            d, pane = depth[near], frame.depth[near]
+            seen = float(np.mean((d > 0) & (np.abs(d - pane) <= SEEN_TOLERANCE * pane)))
+        marked = int((ep.nav.costmap.obstacles.grid & glass[0]).sum())
+        x, y, yaw = ep.pose
+        print(f"t={ep.time:5.1f} pose=({x:.2f}, {y:.2f}, {math.degrees(yaw):6.1f} deg) "
+              f"glass_px={int(near.sum()):6d} seen={seen:.2f} marked={marked}", file=out)
+
+    record = run_trial(scene, trial, source, cfg, base_seed, on_frame=on_frame)
+    if record.outcome == "collision":
+        return f"collision with {record.collided_with}"
+    return f"error: {record.detail}" if record.outcome == "error" else record.outcome
 
 
 def main(argv: list[str]) -> int:
+    usage = " ".join(__doc__.splitlines()[:2])
     base = 0
-    if "--seed" in argv:
-        i = argv.index("--seed")
-        base, argv = int(argv[i + 1]), argv[:i] + argv[i + 2:]
-    if len(argv) != 3:
-        print(" ".join(__doc__.splitlines()[:2]), file=sys.stderr)
+    try:
+        if "--seed" in argv:
+            i = argv.index("--seed")
+            base, argv = int(argv[i + 1]), argv[:i] + argv[i + 2:]
+        scene, trial, source = argv
+        trial = int(trial)
+    except (ValueError, IndexError):
+        print(f"error: expected {usage}", file=sys.stderr)
         return 2
-    print(trace(argv[0], int(argv[1]), argv[2], base))
+    outcome = trace(scene, trial, source, base)
+    if outcome.startswith("error: "):  # a bad scene or source, or a broken source: its last line says which
+        print(f"error: {outcome.strip().splitlines()[-1].removeprefix('error: ')}", file=sys.stderr)
+        return 2
+    print(outcome)
     return 0
 
 

@@ -147,16 +147,18 @@ def trial_seed(base_seed: int, trial: int) -> int:
 
 
 def run_trial(scene: str, trial: int, source_spec: str, cfg: TrialConfig, base_seed: int = 0,
-              video_path: str | None = None, policy_loader: PolicyLoader | None = None) -> TrialRecord:
+              video_path: str | None = None, policy_loader: PolicyLoader | None = None,
+              on_frame: Callable[[Episode, np.ndarray], None] | None = None) -> TrialRecord:
     """Run one trial. A depth source that breaks (DepthSourceError) becomes outcome `error`
     with a one-line detail naming the source and the reason; any other exception
     becomes `error` with its traceback in `detail`. `policy_loader` loads a `ppo:PATH`
-    controller's policy (default: the registered POLICY_LOADERS["ppo"])."""
+    controller's policy (default: the registered POLICY_LOADERS["ppo"]). `on_frame(episode,
+    depth)` is called after each perception tick's control step (experiments.study.trace)."""
     seed = trial_seed(base_seed, trial)
     record = TrialRecord(scene, trial, source_spec, seed, "error")
     t0 = time.perf_counter()
     try:
-        _run(record, scene, seed, source_spec, cfg, video_path, policy_driver(cfg, policy_loader))
+        _run(record, scene, seed, source_spec, cfg, video_path, policy_driver(cfg, policy_loader), on_frame)
     except DepthSourceError as exc:
         _fail(record, str(exc))
     except Exception:
@@ -197,7 +199,7 @@ def policy_driver(cfg: TrialConfig, loader: PolicyLoader | None = None):
 
 
 def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: TrialConfig, video_path,
-         driver) -> None:
+         driver, on_frame=None) -> None:
     episode = Episode(scene, seed, source_spec, cfg, simulate_sensor=True if video_path else None)
     video = _Video(video_path) if video_path else None
     record.shortest_path = round(episode.shortest_path(), 4)
@@ -213,6 +215,8 @@ def _run(record: TrialRecord, scene: str, seed: int, source_spec: str, cfg: Tria
             # a policy updates the costmap itself (episode.update_costmap), then decides
             cmd = driver(episode, depth, K, T) if driver else episode.navigate(depth, K, T)
             collision = episode.advance(cmd)
+            if on_frame and depth is not None:
+                on_frame(episode, depth)
             pose = episode.pose
             if episode.steps % sample_every == 0:
                 record.path.append([round(pose[0], 3), round(pose[1], 3)])
