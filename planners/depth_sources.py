@@ -183,8 +183,9 @@ def source_identity(spec: str) -> dict:
 class DepthSource(Protocol):
     """name: spec name; output: what the underlying model predicts (see OUTPUT_KINDS);
     calling it returns metric depth (H, W) float32, 0 = unknown. reads_sensor: whether it
-    reads obs.sensor_depth (when not, the loop skips the sensor model, ~12 ms a frame for
-    the parametric D435 and seconds for d435-pbr); a source without it is taken to read it."""
+    reads obs.sensor_depth (when not, the loop skips the sensor model: 7-10 ms a frame for
+    the parametric D435 by `optigeo bench sim`, seconds for d435-pbr); a source without it
+    is taken to read it."""
 
     name: str
     output: str
