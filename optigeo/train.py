@@ -35,6 +35,7 @@ from optigeo.atomic import read_json_object
 from optigeo.augment import AugmentConfig
 from optigeo.data import MixtureDataset, TorchDepthDataset
 from optigeo.models import MODEL_CONFIGS, build_model
+from optigeo.onnx_import import import_onnx
 
 AMP_MODES = ("bf16", "none")
 DEVICES = ("auto", "cpu", "cuda")
@@ -47,7 +48,10 @@ class TrainConfig:
     model: a key of MODEL_CONFIGS; model_overrides: ModelConfig field overrides.
     encoder_weights: optional local encoder weights file (DINOv3 in timm format).
     init: optional checkpoint whose model weights start this run (a fine-tune: same model
-        and overrides; the optimizer, schedule and step count start fresh).
+        and overrides; the optimizer, schedule and step count start fresh), or an ONNX file
+        `optigeo export` wrote (`optigeo.onnx_import`; needs freeze_norm).
+    freeze_norm: BatchNorm layers keep their running statistics (eval mode) while their
+        scale and shift are learnt; required from an ONNX init, whose statistics are folded.
     data: dataset folders; data_weights: their sampling weights (default equal).
     augment: AugmentConfig fields (patch defaults to the model's), or None for none.
     out: output folder. steps: total optimizer steps. batch_size: per process.
@@ -68,6 +72,7 @@ class TrainConfig:
     model_overrides: dict = field(default_factory=dict)
     encoder_weights: str | None = None
     init: str | None = None
+    freeze_norm: bool = False
     data_weights: tuple[float, ...] | None = None
     augment: dict | None = None
     lr_encoder: float = 1e-5
@@ -109,6 +114,9 @@ class TrainConfig:
         for name, (ok, allowed) in checks.items():
             if not ok:
                 raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r} invalid; expected {allowed}")
+        if self.init is not None and self.init.endswith(".onnx") and not self.freeze_norm:
+            raise ValueError(f"TrainConfig.init={self.init!r} is an ONNX file, whose BatchNorm statistics the "
+                             "export folded away; set freeze_norm=true to fine-tune it")
         loss_config(self.loss)  # a bad loss field fails here, before a run folder is made
 
     @classmethod
@@ -256,6 +264,16 @@ def _data(cfg: TrainConfig, patch: int):
     return MixtureDataset(sets, cfg.data_weights or [1.0] * len(sets))
 
 
+def _load_init(cfg: TrainConfig, model) -> None:
+    """The init weights into `model`: a checkpoint's, or an exported ONNX file's."""
+    if not cfg.init.endswith(".onnx"):
+        checkpoint.load_into(cfg.init, model)
+        return
+    with torch.random.fork_rng(devices=[]):  # building the import's probe draws weights: not the run's RNG
+        imported = import_onnx(cfg.init, cfg.model, cfg.model_overrides)
+    model.load_state_dict(imported.state_dict(), strict=True)
+
+
 def _check_resume(cfg: TrainConfig, saved: dict, where: Path) -> None:
     mine = json.loads(json.dumps(dataclasses.asdict(cfg)))
     diff = sorted(k for k in set(mine) | set(saved) if k not in ("steps", "progress") and mine.get(k) != saved.get(k))
@@ -290,7 +308,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
     start = 0
     if cfg.init is not None and not resume:  # on resume the run's own checkpoint holds the weights
         try:
-            checkpoint.load_into(cfg.init, model)
+            _load_init(cfg, model)
         except ValueError as exc:
             raise ValueError(f"TrainConfig.init: {exc}") from None
     if resume:
@@ -326,6 +344,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
     try:
         batches = iter(loader)
         net.train()
+        if cfg.freeze_norm:
+            for m in model.modules():
+                if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                    m.eval()
         while step < cfg.steps:
             batch = next(batches)
             batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
