@@ -30,6 +30,7 @@ from optigeo.export import INPUT_NAME, OUTPUT_NAMES, _wrapper, compare_with_torc
 from optigeo.models import PointMapModel, build_model
 
 NAME_PREFIX = "inner."  # the export wrapper's attribute holding the model
+TRANSPOSED = ":T"  # marks a parameter the file stores transposed
 VERIFY_RTOL = 1e-3  # max |depth diff| / depth range, as export_onnx's fp32 check
 
 
@@ -107,8 +108,11 @@ def _owners(model: PointMapModel, probe) -> dict[tuple[int, int], str]:
         if name.startswith(NAME_PREFIX) and name[len(NAME_PREFIX):] in params:
             found[name] = name[len(NAME_PREFIX):]
             continue
-        flat = value.astype(np.float32).ravel()
-        hits = [k for k in by_size.get(flat.size, []) if np.allclose(params[k].ravel(), flat, rtol=1e-5, atol=0)]
+        value = value.astype(np.float32)
+        hits = [k for k in by_size.get(value.size, []) if np.allclose(params[k].ravel(), value.ravel(), rtol=1e-5)]
+        if not hits and value.ndim == 2:  # a Linear's weight stored transposed for a MatMul
+            hits = [k + TRANSPOSED for k in by_size.get(value.size, [])
+                    if params[k].ndim == 2 and np.allclose(params[k].T.ravel(), value.ravel(), rtol=1e-5)]
         found[name] = hits[0] if len(hits) == 1 else None
     return {(i, j): found[x] for i, (_, inputs) in enumerate(_nodes(probe)) for j, x in enumerate(inputs)
             if found.get(x) is not None}
@@ -151,19 +155,21 @@ def import_onnx(path: str | os.PathLike, model_name: str, overrides: dict | None
                          "(node types differ; another model, head size or torch version?)")
     state = {k: v.detach().clone() for k, v in model.named_parameters()}
     taken = set()
-    for (i, j), param in owners.items():
-        name = nodes[i][1][j]
+    for (i, j), owner in owners.items():
+        name, param = nodes[i][1][j], owner.removesuffix(TRANSPOSED)
         if name not in weights:
             raise ValueError(f"{path}: node {i} input {name!r} is not a stored tensor; another export?")
         value = torch.from_numpy(weights[name].astype(np.float32))
         if value.numel() != state[param].numel():
             raise ValueError(f"{path}: tensor {name!r} has {value.numel()} values, {param} needs "
                              f"{state[param].numel()}")
-        state[param] = value.reshape(state[param].shape)
+        shape = state[param].shape
+        state[param] = value.reshape(shape[::-1]).T if owner != param else value.reshape(shape)
         taken.add(param)
-    untouched = [k for k in state if k not in taken and not _is_norm_weight(model, k)]
-    if untouched:
-        raise ValueError(f"{path}: no tensor found for {len(untouched)} parameters (e.g. {untouched[:3]})")
+    if not taken:
+        raise ValueError(f"{path}: none of its tensors is a parameter of {model_name}")
+    # a parameter the graph never reads (a ViT's final norm under forward_intermediates) keeps its built value;
+    # one it reads but that was not found fails the check below
     _identity_norms(model)
     with torch.no_grad():
         for k, p in model.named_parameters():
@@ -177,9 +183,3 @@ def import_onnx(path: str | os.PathLike, model_name: str, overrides: dict | None
                          f"{report['depth_max_abs']:.3g}, range {report['depth_range']:.3g}; mask by "
                          f"{report['mask_max_abs']:.3g}); is it {model_name} with overrides {overrides}?")
     return model
-
-
-def _is_norm_weight(model: nn.Module, param: str) -> bool:
-    """Whether `param` is a BatchNorm gamma (folded away by the export; the import sets it to 1)."""
-    module = model.get_submodule(param.rsplit(".", 1)[0])
-    return isinstance(module, nn.modules.batchnorm._BatchNorm)

@@ -15,6 +15,8 @@ from experiments.datagen.gen_data import HELDOUT_SEEDS, TRAINING_SEEDS, GenConfi
 from experiments.study.trial import trial_seed
 from optigeo.frames import read_frame, read_index
 
+REPO = Path(__file__).resolve().parents[1]
+DRIVER = str(REPO / "models" / "legacy" / "optigeo-student-compact.onnx")  # a committed student
 ARGS = ["--frames", "3", "--worlds", "glass_door", "--views-per-world", "3", "--size", "96x64"]
 
 
@@ -130,7 +132,33 @@ def test_approach_pose_stands_near_glass_and_faces_it(tmp_path):
     assert np.mean([f.masks["transparent"].mean() > 0.05 for f in frames]) >= 0.5
 
 
+def test_visited_pose_is_where_the_drivers_own_trial_went(tmp_path):
+    """--pose visited: every view is the camera pose of a perception tick of the driver's study
+    trial in that world (run again here, bit for bit), on a tick with glass in marking range."""
+    from experiments.study.trial import TrialConfig, run_trial
+
+    assert _gen(tmp_path / "v", "--pose", "visited", "--driver", DRIVER, "--worlds", "glass_partition",
+                "--frames", "4", "--views-per-world", "4") == 0
+    frames = [read_frame(d) for d in read_index(tmp_path / "v")]
+    seed = frames[0].meta["seed"]
+    cfg = TrialConfig()
+    ticks = []
+
+    def on_frame(episode, depth):
+        frame = episode.last_observation.frame
+        if (frame.mask("transparent") & (frame.depth < cfg.nav.costmap.obstacle_max_range)).any():
+            ticks.append(frame.T_world_cam.copy())
+
+    run_trial("glass_partition", seed % 100_000, f"student:{DRIVER}", cfg, seed // 100_000, on_frame=on_frame)
+    assert ticks and all(any(np.array_equal(np.asarray(f.meta["T_world_cam"]), T) for T in ticks) for f in frames)
+    saved = json.loads((tmp_path / "v" / "gen_config.json").read_text())
+    assert saved["driver"] == DRIVER and len(saved["driver_sha256"]) == 64
+
+
 @pytest.mark.parametrize("bad,match", [(["--worlds", "nowhere"], "nowhere"), (["--sensor", "kinect9"], "kinect9"),
+                                       (["--pose", "visited"], "driver"),
+                                       (["--pose", "visited", "--driver", "nope.onnx"], "nope.onnx"),
+                                       (["--driver", DRIVER], "goes with pose 'visited'"),
                                        (["--seed", "5"], "seed"), (["--frames", "0"], "frames"),
                                        (["--pose", "robot", "--worlds", "glass_door,tabletop_glassware"],
                                         "tabletop_glassware"),

@@ -70,10 +70,13 @@ def _tiny(out: Path) -> dict:
     return d
 
 
-@pytest.mark.parametrize("name", ["pipeline_compact.json", "pipeline_paper.json"])
+@pytest.mark.parametrize("name", ["pipeline_compact.json", "pipeline_paper.json", "pipeline_robot.json"])
 def test_shipped_configs_parse(name):
     cfg = load_config(REPO / "experiments" / "configs" / name)
     names = [s.name for s in build_steps(cfg, Path("/nonexistent/out"))]
+    if cfg.parent is not None:  # the robot stages start from compact's shipped student
+        assert "teacher" not in names and names[len(cfg.data):len(cfg.data) + 2] == ["eval", "finetune"]
+        return
     assert [n for n in names if n in MAIN] == MAIN and names.index("teacher") == len(cfg.data)
     assert all(f"student-{a.name}" in names and f"eval-{a.name}" in names for a in cfg.ablations)
 
@@ -390,3 +393,71 @@ def test_report_says_whether_the_student_beats_the_sensor(tmp_path):
     lines = "\n".join(_against_sensor(ev))
     assert "**glass**: transparent AbsRel student 0.4700, raw sensor 0.8300 (0.57x): the student beats" in lines
     assert "**tabletop**: transparent AbsRel student 0.5400, raw sensor 0.1300 (4.15x): the student does NOT" in lines
+
+
+def _parent(folder: Path) -> dict:
+    """A parent file (the tiny model exported) and a card naming it, as a shipped student has."""
+    from optigeo.atomic import file_sha256
+    from optigeo.export import ExportConfig, export_onnx
+    from optigeo.models import build_model
+
+    torch.manual_seed(0)
+    onnx = folder / "parent.onnx"
+    export_onnx(build_model(TRAIN["model"], **TRAIN["model_overrides"]), onnx, ExportConfig(tokens=24, aspect=1.5))
+    sha = file_sha256(onnx)
+    card = {"model": TRAIN["model"], "model_overrides": TRAIN["model_overrides"], "onnx": {"sha256": sha},
+            "pipeline": {"name": "tiny", "command": "optigeo pipeline --config tiny.json"}}
+    (folder / "parent.card.json").write_text(json.dumps(card))
+    return {"onnx": str(onnx), "card": str(folder / "parent.card.json"), "sha256": sha}
+
+
+def _with_parent(tmp_path: Path) -> dict:
+    d = {k: v for k, v in _tiny(tmp_path / "p").items()
+         if k not in ("teacher", "rehab", "student", "ablations", "label_quality", "report")}
+    d["data"] = {k: v for k, v in d["data"].items() if k in ("synthetic", "heldout")}
+    d["eval"] = {**d["eval"], "models": ["student", "student-metric", "sensor"]}
+    d["parent"] = _parent(tmp_path)
+    d["finetune"] = {"data": ["synthetic"], "train": {**TRAIN, "freeze_norm": True}}
+    return d
+
+
+def test_a_parent_file_is_fine_tuned_evaluated_and_shipped_with_its_card(tmp_path):
+    """A config with a parent (a shipped ONNX) runs no teacher: its stage starts from the
+    file, the nav check has a row for the parent, and the card carries the parent's card."""
+    d = _with_parent(tmp_path)
+    out = Path(d["out"])
+    result = run_pipeline(parse_config(d), runner=run_inline, say=lambda s: None)
+    assert [s["name"] for s in result["steps"]] == ["data-synthetic", "data-heldout", "eval", "finetune",
+                                                  "export-finetune", "eval-finetune", "nav-check"]
+    steps = {s.name: s for s in build_steps(parse_config(d), out.resolve())}
+    assert steps["finetune"].train["init"] == str(Path(d["parent"]["onnx"]).resolve())
+    assert sorted(p.name for p in steps["nav-check"].folder.glob("*.json")) == [
+        "finetune.json", "parent.json", "sensor.json", "stage.json"]
+    card = json.loads((steps["export-finetune"].folder / "card.json").read_text())
+    assert card["parent"]["sha256"] == d["parent"]["sha256"] and card["parent"]["card"]["pipeline"]["name"] == "tiny"
+    assert "teacher" not in card and card["metrics"]["heldout"]["sensor"] is not None
+    assert set(card["nav_check"]) == {"data", "sensor", "parent", "finetune"}
+    md = (steps["export-finetune"].folder / "MODEL_CARD.md").read_text()
+    assert "from the parent" in md and "optigeo pipeline --config tiny.json   # the parent" in md
+    assert "| the parent (`" in (out / "report.md").read_text()
+    shipped_dir = tmp_path / "models"
+    assert main(["pipeline", "--config", str(_write(tmp_path, d)), "--report", "--ship", str(shipped_dir)]) == 0
+    assert (shipped_dir / "optigeo-student.onnx").read_bytes() == (steps["export-finetune"].folder
+                                                                   / "student.onnx").read_bytes()
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda d: d["parent"].update(sha256="0" * 64), "the file is not the parent"),
+    (lambda d: d.update(teacher=TINY["teacher"]), "has no"),
+    (lambda d: d.pop("finetune"), "finetune is required"),
+    (lambda d: d["finetune"]["train"].pop("freeze_norm"), "freeze_norm must be true"),
+    (lambda d: d["finetune"].update(data=["rehab"]), "must name some of"),
+    (lambda d: d["finetune"]["train"].update(model="optigeo-r18"), "must be the parent's"),
+    (lambda d: d["eval"].update(models=["teacher"]), "models some of"),
+    (lambda d: d["parent"].update(onnx="nope.onnx"), "is not a file"),
+])
+def test_bad_parent_config_refused(tmp_path, edit, match):
+    d = _with_parent(tmp_path)
+    edit(d)
+    with pytest.raises(ValueError, match=match):
+        parse_config(d)

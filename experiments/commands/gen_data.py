@@ -24,19 +24,37 @@ def add_arguments(parser) -> None:
                              "sensor's depth (label_type sensor); the truth is always kept as depth_truth.npy")
     parser.add_argument("--pose", default=d.pose, choices=POSES,
                         help="robot-view cameras: varied heights and pitch; exactly the study robot's "
-                             "camera mount (for a metric model fine-tuned to it); or that mount "
-                             "0.25-2.5 m from glass, facing it (approach)")
+                             "camera mount (for a metric model fine-tuned to it); that mount "
+                             "0.25-2.5 m from glass, facing it (approach); or where --driver's own study "
+                             "trial in each world took the robot (visited: DAgger data)")
+    parser.add_argument("--driver", default="", metavar="M.onnx",
+                        help="with --pose visited: the ONNX student whose trials (the `student:M.onnx` "
+                             "source, the study's defaults) give the poses")
 
 
 def run(args) -> int:
+    from collections import Counter
+    from pathlib import Path
+
     from experiments.datagen.gen_data import GenConfig, generate
+    from optigeo.atomic import file_sha256
     from sim.camera import parse_size
 
     w, h = parse_size(args.size)
+    if args.driver and not Path(args.driver).is_file():
+        raise FileNotFoundError(f"--driver {args.driver}: no such file")
     cfg = GenConfig(worlds=tuple(s.strip() for s in args.worlds.split(",") if s.strip()), frames=args.frames,
                     views_per_world=args.views_per_world, seed=args.seed, width=w, height=h, sensor=args.sensor,
-                    label=args.label, pose=args.pose)
-    info = generate(cfg, args.out)
+                    label=args.label, pose=args.pose, driver=args.driver,
+                    driver_sha256=file_sha256(args.driver) if args.driver else "")
+    outcomes, visited = Counter(), None
+    if cfg.pose == "visited":
+        from experiments.study.visits import visited_poses  # runs the study's trials: navigation, onnxruntime
+
+        visited = visited_poses(args.driver, outcomes)
+    info = generate(cfg, args.out, visited=visited)
     print(f"dataset {args.out}: {info['frames']} frames {info['counts']}, label_type {info['label_type']}, "
           f"world seeds {info['world_seeds'][0]}..{info['world_seeds'][1]} ({info['split']})")
+    if visited is not None:
+        print(f"driver trials run now (worlds of frames not generated before): {dict(outcomes)}")
     return 0

@@ -7,8 +7,11 @@ model not tied to one rig; `pose="robot"` exactly at the study robot's camera mo
 (`sim.robot.RobotConfig`), for a metric model fine-tuned to that camera; `pose="approach"`
 at that mount too, but standing 0.25-2.5 m from glass (inside the costmap's marking range)
 and facing a random cell of it, head-on to grazing: the views a robot has while it drives up
-to and along a pane, where a missed frame clears the pane from its costmap. The tabletop
-generator is seen from its own views.
+to and along a pane, where a missed frame clears the pane from its costmap; `pose="visited"`
+where a driver model's own trial in that world took the robot (DAgger: the views the
+student meets under its own driving, failures included; `visited_poses` of the gen-data
+command runs the trials, so this library needs no navigation). The tabletop generator is
+seen from its own views.
 Frame i's world seed and pose come from (base seed, i) alone, so any subset of a
 dataset can be regenerated bit for bit, and a rerun skips finished frames.
 
@@ -30,6 +33,7 @@ import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -43,7 +47,9 @@ TRAINING_SEEDS = range(1_000_000_000, 1_500_000_000)  # world seeds of training 
 HELDOUT_SEEDS = range(1_500_000_000, 2_000_000_000)  # world seeds of held-out benchmark splits
 SEED_RANGES = {"train": TRAINING_SEEDS, "heldout": HELDOUT_SEEDS}
 LABEL_TYPES = {"truth": "synthetic", "sensor": "sensor"}  # --label -> the frames' label_type
-POSES = ("varied", "robot", "approach")
+POSES = ("varied", "robot", "approach", "visited")
+# visited(world name, world seed, n, rng) -> n camera poses (T_world_cam) of a driver's trial there
+VisitedPoses = Callable[[str, int, int, np.random.Generator], list[np.ndarray]]
 COMMAND = "gen-data"
 ROOT_FILES = ("gen_config.json", "index.txt", "dataset.json", "frames")
 
@@ -57,7 +63,10 @@ class GenConfig:
     sensor: a frame-based sensor preset (sim.sensors), simulated for every frame.
     pose: "varied" (camera 0.25-0.40 m high, pitch ~ N(0, 0.08 rad)) or "robot" (the study
         robot's camera height and pitch) or "approach" (that mount, 0.25-2.5 m from glass,
-        facing it); "robot" and "approach" take robot-view worlds only.
+        facing it) or "visited" (where `driver`'s trial took the robot); all but "varied"
+        take robot-view worlds only.
+    driver / driver_sha256: the ONNX student that drives the "visited" trials, and its digest
+        (a resume with another file is refused).
     """
 
     worlds: tuple[str, ...] = DEFAULT_WORLDS
@@ -69,6 +78,8 @@ class GenConfig:
     sensor: str = "d435"
     label: str = "truth"
     pose: str = "varied"
+    driver: str = ""
+    driver_sha256: str = ""
 
     def __post_init__(self):
         if not 1 <= self.frames <= 10_000_000:
@@ -81,6 +92,9 @@ class GenConfig:
             raise ValueError(f"label={self.label!r}: expected one of {sorted(LABEL_TYPES)}")
         if self.pose not in POSES:
             raise ValueError(f"pose={self.pose!r}: expected one of {list(POSES)}")
+        if (self.pose == "visited") != bool(self.driver):
+            raise ValueError(f"pose={self.pose!r}, driver={self.driver!r}: a driver model goes with pose "
+                             "'visited' and only with it")
         fixed_view = [w for w in self.worlds if w not in ROBOT_VIEW_WORLDS]
         if self.pose != "varied" and fixed_view:
             raise ValueError(f"pose={self.pose!r} needs robot-view worlds ({', '.join(ROBOT_VIEW_WORLDS)}); "
@@ -216,11 +230,12 @@ def _check_inputs(cfg: GenConfig):
     return sensor_config(cfg.sensor)
 
 
-def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
+def generate(cfg: GenConfig, out: str | Path, progress: bool = True, visited: VisitedPoses | None = None) -> dict:
     """Generate (or finish) the dataset in `out`; return its dataset.json content.
 
     `out` must be new, empty, or a gen-data set of the same config (it is then finished);
-    nothing is created before every input is checked.
+    nothing is created before every input is checked. `visited` gives the poses of
+    pose "visited" (required for it).
 
     Raises:
         ValueError: unknown world or sensor preset, `out` is not gen-data's or holds a
@@ -238,6 +253,9 @@ def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
     from worlds import build_world
 
     scfg = _check_inputs(cfg)
+    if (cfg.pose == "visited") != (visited is not None):
+        raise ValueError("pose 'visited' takes its poses from a driver's trials (`optigeo gen-data --pose visited "
+                         "--driver M.onnx`), and only it")
     camera = CameraSpec(cfg.width, cfg.height)
     sensor = DepthSensor(scfg)
     out = claim_output_dir(out, COMMAND, resume=True, adopt=_is_old_set)
@@ -260,7 +278,8 @@ def generate(cfg: GenConfig, out: str | Path, progress: bool = True) -> dict:
         world_seed = cfg.seed + g
         world = build_world(name, world_seed)
         rng = np.random.default_rng([cfg.seed, g])
-        poses = _group_poses(world, name, len(ids), rng, cfg.pose)
+        poses = (visited(name, world_seed, len(ids), rng) if visited is not None
+                 else _group_poses(world, name, len(ids), rng, cfg.pose))
         data = mujoco.MjData(world.model)
         mujoco.mj_forward(world.model, data)
         renderer = MujocoRenderer(world.model, camera)
@@ -296,6 +315,8 @@ def _jsonable(cfg: GenConfig) -> dict:
     d["worlds"] = list(cfg.worlds)
     if cfg.pose == "varied":  # the sets made before `pose` existed keep resuming
         del d["pose"]
+    if cfg.pose != "visited":  # ... and those made before a driver existed
+        del d["driver"], d["driver_sha256"]
     return d
 
 

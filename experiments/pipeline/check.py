@@ -39,6 +39,8 @@ def check_training(cfg: PipelineConfig, out: str | Path, runner: Runner, procs: 
     """
     if procs < 1:
         raise ValueError(f"--check-procs={procs}: expected >= 1")
+    if cfg.parent is not None:
+        raise ValueError("--check-training: this config fine-tunes a parent file; it has no teacher or student")
     if not stages or set(stages) - set(STAGES):
         raise ValueError(f"--check-stages={','.join(stages)}: expected some of {','.join(STAGES)}")
     out = claim_output_dir(out, COMMAND, resume=True)

@@ -41,6 +41,14 @@ tables compare the students before it. A list of such objects chains stages: sta
 (`finetune-k`, `export-finetune-k`, `eval-finetune-k`) starts from stage k-1's weights and
 the last one is shipped; a later stage's `rehab` may only repeat the first's.
 
+`parent` (optional): {"onnx": "<file>", "card": "<its card.json>", "sha256": "<of the file>"},
+an ONNX this (or another) pipeline exported and shipped, e.g. `compact`'s student kept in
+models/legacy/. The config then has no teacher, rehab or student: its `finetune` stages
+start from the file (`TrainConfig.init`, so each sets `freeze_norm`: the export folded the
+BatchNorm statistics), the eval's `sensor` rows are its own, and the card carries the
+parent's card (its lineage, commands, data and seeds). A file whose SHA-256 is not the
+config's is refused, so a stage's key names the exact weights it started from.
+
 `nproc_per_node` (optional, default 1): DDP ranks of every training (`optigeo train
 --nproc-per-node`, torchrun). `args` are the command's own flags without the dashes (`"views-per-world": 8`); lists
 become comma lists. The pipeline sets every path (`--out`, a training config's
@@ -56,13 +64,16 @@ import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from optigeo.atomic import read_json_object
+from optigeo.atomic import file_sha256, read_json_object
 
 DATA_COMMANDS = {"gen-data": "experiments.commands.gen_data", "gen-targeted": "experiments.commands.gen_targeted"}
 EVAL_MODELS = ("student", "student-metric", "teacher", "sensor")  # student-metric: the student, not aligned
 REHAB_NAME = "rehab"  # the student's name for the rehabilitated dataset
 SECTIONS = ("name", "out", "threads", "data", "teacher", "rehab", "student", "export", "eval")
-OPTIONAL = ("threads", "nproc_per_node", "finetune", "ablations", "label_quality", "nav_check", "report", "card")
+RECIPE = ("teacher", "rehab", "student")  # what a config with a parent has instead
+OPTIONAL = ("threads", "nproc_per_node", "finetune", "ablations", "label_quality", "nav_check", "report", "card",
+            "parent")
+PARENT_FIELDS = ("onnx", "card", "sha256")
 REPORT_FIELDS = ("title", "rows", "check", "paper")
 ABLATION_FIELDS = ("label", "tau", "student_data", "data_weights")
 MAIN_STUDENT = "student"  # the ablation tables' name for the pipeline's own student
@@ -173,9 +184,9 @@ class PipelineConfig:
     name: str
     out: str
     data: dict[str, dict]
-    teacher: TrainSpec
-    rehab: dict
-    student: TrainSpec
+    teacher: TrainSpec | None  # None (and rehab, student) with a parent
+    rehab: dict | None
+    student: TrainSpec | None
     export: dict
     eval: dict
     threads: int = 2
@@ -189,22 +200,36 @@ class PipelineConfig:
     card: dict = field(default_factory=dict)
     path: str = ""  # the file it was read from (the command in the model card)
     source: dict = field(default_factory=dict)  # the JSON as read, recorded in the outputs
+    parent: dict | None = None  # PARENT_FIELDS plus the parent card's model and model_overrides
+
+    @property
+    def model(self) -> dict:
+        """{"model", "model_overrides"} of every training stage (the student's or the parent's)."""
+        train = self.parent if self.student is None else self.student.train
+        return {"model": train["model"], "model_overrides": train.get("model_overrides", {})}
 
     def taus(self) -> list[float]:
         """Every rehab tau in use: the pipeline's, then the ablations' own."""
         own = sorted({a.tau for a in self.ablations if a.tau is not None})
-        return [float(self.rehab.get("tau", 0.1)), *own]
+        return [] if self.rehab is None else [float(self.rehab.get("tau", 0.1)), *own]
 
 
 def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     """Validate a config object; ValueError naming the field and the problem."""
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a JSON object")
+    parent = _parent(d.get("parent"), f"{where}.parent")
+    required = set(SECTIONS) - (set(RECIPE) if parent else set())
     unknown = sorted(set(d) - set(SECTIONS) - set(OPTIONAL))
-    missing = sorted(set(SECTIONS) - set(d) - set(OPTIONAL))
+    missing = sorted(required - set(d) - set(OPTIONAL))
     if unknown or missing:
         raise ValueError(f"{where}: unknown sections {unknown}, missing {missing}; valid: {list(SECTIONS)} "
                          f"(optional: {list(OPTIONAL)})")
+    if parent:
+        clash = sorted(set(d) & {*RECIPE, "ablations", "label_quality", "report"})
+        if clash or "finetune" not in d:
+            raise ValueError(f"{where}: a config with a parent fine-tunes it (finetune is required) and has no "
+                             f"{clash or list(RECIPE)}")
     if not isinstance(d["name"], str) or not d["name"] or not isinstance(d["out"], str) or not d["out"]:
         raise ValueError(f"{where}: name and out must be non-empty strings")
     threads = d.get("threads", 2)
@@ -221,23 +246,27 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
             raise ValueError(f"{where}.data.{name}: expected {{\"command\": one of {sorted(DATA_COMMANDS)}, "
                              "\"args\": {...}}")
         _check_flags(DATA_COMMANDS[spec["command"]], spec.get("args", {}), f"{where}.data.{name}", {"out": "x"})
-    teacher = _train_spec(d["teacher"], f"{where}.teacher", set(data))
-    rehab = d["rehab"]
-    if not isinstance(rehab, dict) or rehab.get("data") not in data:
-        raise ValueError(f"{where}.rehab.data: must name one of {sorted(data)}")
-    args = {k: v for k, v in rehab.items() if k != "data"}
-    _check_flags("experiments.commands.rehab", args, f"{where}.rehab",
-                 {"teacher": "t.pt", "data": "d", "out": "o", "threads": threads})
-    student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
-    finetune, finetune_rehab = _finetune(d.get("finetune"), f"{where}.finetune", student, set(data))
+    teacher = rehab = student = None
+    if parent is None:
+        teacher = _train_spec(d["teacher"], f"{where}.teacher", set(data))
+        rehab = d["rehab"]
+        if not isinstance(rehab, dict) or rehab.get("data") not in data:
+            raise ValueError(f"{where}.rehab.data: must name one of {sorted(data)}")
+        args = {k: v for k, v in rehab.items() if k != "data"}
+        _check_flags("experiments.commands.rehab", args, f"{where}.rehab",
+                     {"teacher": "t.pt", "data": "d", "out": "o", "threads": threads})
+        student = _train_spec(d["student"], f"{where}.student", set(data) | {REHAB_NAME})
+    finetune, finetune_rehab = _finetune(d.get("finetune"), f"{where}.finetune",
+                                         parent if student is None else student.train, set(data), parent is not None)
     _check_flags("experiments.commands.export", d["export"], f"{where}.export", {"out": "x.onnx"}, ("last.pt",))
     ev = d["eval"] if isinstance(d["eval"], dict) else {}
     splits, models = ev.get("splits", []), ev.get("models", [])
     external = ev.get("external", {})
+    allowed = [m for m in EVAL_MODELS if not (parent and m == "teacher")]
     if (set(ev) - {"splits", "models", "args", "external"} or not splits or any(s not in data for s in splits)
-            or not models or any(m not in EVAL_MODELS for m in models) or not isinstance(external, dict)
+            or not models or any(m not in allowed for m in models) or not isinstance(external, dict)
             or set(external) & set(data)):
-        raise ValueError(f"{where}.eval: splits must name some of {sorted(data)}, models some of {list(EVAL_MODELS)}"
+        raise ValueError(f"{where}.eval: splits must name some of {sorted(data)}, models some of {allowed}"
                          ", args (optional) eval's flags, external (optional) {name: dataset folder} with names "
                          "not used by data")
     for name, folder in external.items():
@@ -245,8 +274,8 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
             raise ValueError(f"{where}.eval.external.{name}: {folder!r} is not a dataset folder")
     _check_flags("experiments.commands.eval", ev.get("args", {}), f"{where}.eval.args",
                  {"model": "m", "data": "d", "json": "j", "threads": threads, "force": True})
-    ablations = _ablations(d.get("ablations", {}), f"{where}.ablations", student, set(data) | {REHAB_NAME},
-                           rehab.get("tau", 0.1))
+    ablations = () if student is None else _ablations(d.get("ablations", {}), f"{where}.ablations", student,
+                                                      set(data) | {REHAB_NAME}, rehab.get("tau", 0.1))
     quality = d.get("label_quality")
     if quality is not None and (not isinstance(quality, dict) or set(quality) != {"data"}
                                 or quality["data"] not in data):
@@ -258,8 +287,9 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
         raise ValueError(f"{where}.nav_check: expected {{\"data\": one of the gen-data datasets}} "
                          "(its frames carry the camera pose)")
     nav = None if nav is None else nav["data"]
-    stages = (student, *finetune, *(a.student for a in ablations))
-    trained = set(teacher.data) | {rehab["data"], finetune_rehab} | {n for s in stages for n in s.data}
+    stages = (*((student,) if student else ()), *finetune, *(a.student for a in ablations))
+    trained = ({n for s in stages for n in s.data} | {finetune_rehab}
+               | (set() if teacher is None else {*teacher.data, rehab["data"]}))
     overlap = sorted((set(splits) | {quality, nav} - {None}) & trained)
     if overlap:
         raise ValueError(f"{where}: {overlap} are evaluated (eval.splits / label_quality / nav_check) and also "
@@ -269,11 +299,31 @@ def parse_config(d: dict, where: str = "config") -> PipelineConfig:
     card = d.get("card", {})
     if not isinstance(card, dict) or set(card) - {"check"} or card.get("check", splits[0]) not in splits:
         raise ValueError(f"{where}.card: expected {{\"check\": one of eval.splits {splits}}}")
-    return PipelineConfig(d["name"], d["out"], dict(data), teacher, dict(rehab), student, dict(d["export"]),
+    return PipelineConfig(d["name"], d["out"], dict(data), teacher, None if rehab is None else dict(rehab), student,
+                          dict(d["export"]),
                           {"splits": list(splits), "models": list(models), "args": dict(ev.get("args", {})),
                            **({"external": dict(external)} if external else {})},
                           threads, procs, finetune, finetune_rehab, ablations, quality, nav, tables, dict(card),
-                          source=d)
+                          source=d, parent=parent)
+
+
+def _parent(d, where: str) -> dict | None:
+    """The parent section checked against its files: PARENT_FIELDS plus the card's model."""
+    if d is None:
+        return None
+    if not isinstance(d, dict) or set(d) != set(PARENT_FIELDS) or not all(isinstance(v, str) for v in d.values()):
+        raise ValueError(f"{where}: expected {{\"onnx\": file, \"card\": its card.json, \"sha256\": of the file}}")
+    for name in ("onnx", "card"):
+        if not Path(d[name]).is_file():
+            raise ValueError(f"{where}.{name}: {d[name]!r} is not a file")
+    have = file_sha256(Path(d["onnx"]))
+    if have != d["sha256"]:
+        raise ValueError(f"{where}: {d['onnx']} has sha256 {have}, the config names {d['sha256']}; "
+                         "the file is not the parent this config was written for")
+    card = read_json_object(d["card"], "parent card")
+    if card.get("onnx", {}).get("sha256") != have or "model" not in card:
+        raise ValueError(f"{where}.card: {d['card']} is not the card of {d['onnx']} (its sha256 differs)")
+    return {**d, "model": card["model"], "model_overrides": card.get("model_overrides", {})}
 
 
 def finetune_name(stage: int) -> str:
@@ -281,25 +331,35 @@ def finetune_name(stage: int) -> str:
     return "finetune" if stage == 0 else f"finetune-{stage + 1}"
 
 
-def _finetune(d, where: str, student: TrainSpec, data: set[str]) -> tuple[tuple[TrainSpec, ...], str | None]:
-    """The fine-tune stages (one object or a list of them) and the dataset rehabilitated for them."""
+def _finetune(d, where: str, model: dict, data: set[str],
+              from_parent: bool = False) -> tuple[tuple[TrainSpec, ...], str | None]:
+    """The fine-tune stages (one object or a list of them) and the dataset rehabilitated for
+    them. `model`: the TrainConfig fields "model" / "model_overrides" every stage must keep.
+    From a parent there is no teacher to rehabilitate with, and every stage freezes its
+    BatchNorm statistics (the parent's were folded by its export)."""
     if d is None:
         return (), None
     items = d if isinstance(d, list) else [d]
     if not items or not all(isinstance(ft, dict) for ft in items):
         raise ValueError(f"{where}: expected a stage object or a non-empty list of them")
     rehab = items[0].get("rehab")
-    if rehab is not None and rehab not in data:
-        raise ValueError(f"{where}.rehab: must name one of {sorted(data)}")
+    if rehab is not None and (rehab not in data or from_parent):
+        raise ValueError(f"{where}.rehab: must name one of {sorted(data)} (and there is no rehab from a parent)")
     same = ("model", "model_overrides")
     stages = []
     for i, ft in enumerate(items):
         at = where if isinstance(d, dict) else f"{where}[{i}]"
         if i > 0 and ft.get("rehab", rehab) != rehab:
             raise ValueError(f"{at}.rehab: a later stage may only repeat the first stage's ({rehab!r})")
-        spec = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, at, data | {REHAB_NAME})
-        if any(spec.train.get(k) != student.train.get(k) for k in same):
-            raise ValueError(f"{at}.train: {list(same)} must be the student's (it starts from its weights)")
+        spec = _train_spec({k: v for k, v in ft.items() if k != "rehab"}, at,
+                           data if from_parent else data | {REHAB_NAME})
+        want = {"model": model.get("model"), "model_overrides": model.get("model_overrides") or {}}
+        if {"model": spec.train.get("model"), "model_overrides": spec.train.get("model_overrides") or {}} != want:
+            raise ValueError(f"{at}.train: {list(same)} must be the {'parent' if from_parent else 'student'}'s, "
+                             f"{list(want.values())} (it starts from those weights)")
+        if from_parent and spec.train.get("freeze_norm") is not True:
+            raise ValueError(f"{at}.train: freeze_norm must be true (it starts from the parent's ONNX, whose "
+                             "export folded the BatchNorm statistics)")
         stages.append(spec)
     return tuple(stages), rehab
 

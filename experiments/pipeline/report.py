@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from experiments.pipeline.config import MAIN_STUDENT, PipelineConfig
-from experiments.pipeline.steps import DATA_DIR, Step, finetune_steps
+from experiments.pipeline.steps import DATA_DIR, PARENT, Step, finetune_steps
 
 TAU_PLOT = "tau.png"
 # (eval key, column, format); MAE is reported in millimetres as the paper does
@@ -48,7 +48,8 @@ def depth_cells(row: dict) -> list[str]:
 
 def student_evals(cfg: PipelineConfig, steps: dict[str, Step]) -> dict[str, dict[str, dict]]:
     """{student name: {split: eval summary}} for the pipeline's student and every ablation."""
-    folders = {MAIN_STUDENT: steps["eval"].folder, **{a.name: steps[f"eval-{a.name}"].folder for a in cfg.ablations}}
+    folders = {**({} if cfg.parent else {MAIN_STUDENT: steps["eval"].folder}),
+               **{a.name: steps[f"eval-{a.name}"].folder for a in cfg.ablations}}
     out = {}
     for name, folder in folders.items():
         got = {s: read_json(folder / f"{s}__student.json") for s in eval_names(cfg.eval)}
@@ -57,6 +58,8 @@ def student_evals(cfg: PipelineConfig, steps: dict[str, Step]) -> dict[str, dict
 
 
 def _labels(cfg: PipelineConfig) -> dict[str, str]:
+    if cfg.parent is not None:
+        return {PARENT: f"the parent (`{cfg.parent['onnx']}`)"}
     tau = cfg.rehab.get("tau", 0.1)
     return {MAIN_STUDENT: f"+Trim+Refine (tau = {tau:g}), the pipeline's student",
             **{a.name: a.label for a in cfg.ablations}}
@@ -129,6 +132,8 @@ def tau_plot(cfg: PipelineConfig, evals: dict, quality: dict[float, Path], path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if cfg.student is None:
+        return False
     tau_of = {MAIN_STUDENT: cfg.taus()[0]}
     tau_of.update({a.name: a.tau for a in cfg.ablations if a.tau is not None and a.student.data == cfg.student.data})
     if len(tau_of) < 2:
@@ -168,14 +173,16 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
              "Wall (s) is a step's last run: a step resumed after an interruption counts only the part after it.",
              "", "| step | status | wall (s) | key |", "|---|---|---:|---|"]
     lines += [f"| {r['name']} | {r['status']} | {r['wall_s']} | `{r['key'][:12]}` |" for r in result["steps"]]
-    lines += ["", "## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
-    lines += _quality_rows("Rehabilitated training labels (the real frames)", _rehab_steps(cfg, steps, "rehab"))
+    if cfg.rehab is not None:
+        lines += ["", "## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
+        lines += _quality_rows("Rehabilitated training labels (the real frames)", _rehab_steps(cfg, steps, "rehab"))
     quality = _rehab_steps(cfg, steps, "quality") if cfg.label_quality else {}
     if quality:
         lines += _quality_rows(f"Held-out glass scenes ({cfg.label_quality}), rehabilitated only to be scored",
                                quality)
-    lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
-    lines += _against_sensor(steps["eval"])
+    if "eval" in steps:
+        lines += _eval_table(steps["eval"], "Held-out evaluation (`optigeo eval`)")
+        lines += _against_sensor(steps["eval"])
     tuned = [s.name for s in finetune_steps(steps)]
     for i, name in enumerate(tuned):
         shipped = " (the model the card describes and --ship copies)" if i == len(tuned) - 1 else ""

@@ -1,6 +1,7 @@
 """The pipeline's steps: data -> teacher -> rehab -> student -> export -> eval, then
 the ablations (rehab at another tau -> student -> eval), the label-quality rehabs and
-the navigation check of every exported student.
+the navigation check of every exported student. A config with a parent (a shipped
+ONNX) has no teacher, rehab or student: its fine-tune stages start from the file.
 
 A step is a name, its parameters, the steps it reads, and the `optigeo` commands
 that make its outputs inside its folder (a dataset in `data/`, a training run in
@@ -25,6 +26,7 @@ RUN_DIR = "run"  # a training step's TrainConfig.out inside its folder
 DATA_DIR = "data"  # a data or rehab step's dataset inside its folder
 TRAIN_CONFIG = "train_config.json"
 METRIC_AS_IS = {"student-metric": {"align": "none"}}  # eval flags of the student's metric depth, not aligned
+PARENT = "parent"  # the nav check's row of a config's parent file
 
 
 @dataclass
@@ -81,27 +83,27 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         params = {"train": spec.train, "data": list(spec.data), "data_weights": spec.data_weights}
         if cfg.nproc_per_node > 1:  # DDP ranks change the effective batch, so they are part of the key
             params["nproc_per_node"] = cfg.nproc_per_node
+        from_parent = init is None and cfg.parent is not None
+        if from_parent:  # the file's digest, not its path, names the weights the stage starts from
+            params["parent_sha256"] = cfg.parent["sha256"]
         deps = data_deps(spec.data, rehab) + ([] if init is None else [init.name])
         step = add(Step(name, "teacher" if name == "teacher" else "student", params, deps))
         step.procs = cfg.nproc_per_node
         step.train = spec.config([dataset_folder(n, rehab) for n in spec.data], str(step.folder / RUN_DIR))
         if init is not None:
             step.train["init"] = str(init.folder / RUN_DIR / "last.pt")
+        elif from_parent:
+            step.train["init"] = str(Path(cfg.parent["onnx"]).resolve())
         return step
-
-    teacher = train_step("teacher", cfg.teacher)
-    teacher_ckpt = str(teacher.folder / RUN_DIR / "last.pt")
-    rehab_args = {k: v for k, v in cfg.rehab.items() if k != "data"}
 
     def rehab_step(name: str, data: str, tau: float | None) -> Step:
-        args = rehab_args if tau is None else {**rehab_args, "tau": tau}
+        args = {k: v for k, v in cfg.rehab.items() if k != "data"}
+        args = args if tau is None else {**args, "tau": tau}
         step = add(Step(name, "rehab", {"args": args}, ["teacher", _data_name(data)]))
-        step.argv = [["rehab", "--teacher", teacher_ckpt, "--data", dataset_folder(data),
-                      "--out", str(step.folder / DATA_DIR), *flag_args({"threads": cfg.threads, **args})]]
+        step.argv = [["rehab", "--teacher", str(steps["teacher"].folder / RUN_DIR / "last.pt"),
+                      "--data", dataset_folder(data), "--out", str(step.folder / DATA_DIR),
+                      *flag_args({"threads": cfg.threads, **args})]]
         return step
-
-    rehab_step("rehab", cfg.rehab["data"], None)
-    student = train_step("student", cfg.student)
 
     def export_step(name: str, trained: Step) -> str:
         step = add(Step(name, "export", {"args": cfg.export}, [trained.name]))
@@ -109,10 +111,6 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         step.argv = [["export", str(trained.folder / RUN_DIR / "last.pt"), "--out", onnx, "--force",
                       *flag_args(cfg.export)]]
         return onnx
-
-    onnx = export_step("export", student)
-    exported = {MAIN_STUDENT: ("export", onnx)}  # name -> (export step, ONNX), for the nav check
-    models = {"student": onnx, "student-metric": onnx, "teacher": teacher_ckpt, "sensor": "sensor"}
 
     folders = {**{s: dataset_folder(s) for s in cfg.eval["splits"]},
                **{n: str(Path(f).resolve()) for n, f in cfg.eval.get("external", {}).items()}}
@@ -131,12 +129,23 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
                      for s, folder in folders.items() for m, model in models.items()]
         return step
 
-    eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
-              {**METRIC_AS_IS, "teacher": own_tokens(cfg.teacher)})
-    tuned_rehab = "rehab"
-    if cfg.finetune_rehab is not None:
-        tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
-    previous = student
+    tuned_rehab, previous = "rehab", None
+    if cfg.parent is None:
+        teacher = train_step("teacher", cfg.teacher)
+        rehab_step("rehab", cfg.rehab["data"], None)
+        previous = train_step("student", cfg.student)
+        onnx = export_step("export", previous)
+        exported = {MAIN_STUDENT: ("export", onnx)}  # name -> (export step, ONNX), for the nav check
+        models = {"student": onnx, "student-metric": onnx, "sensor": "sensor",
+                  "teacher": str(teacher.folder / RUN_DIR / "last.pt")}
+        eval_step("eval", {m: models[m] for m in cfg.eval["models"]}, ["export", "teacher"],
+                  {**METRIC_AS_IS, "teacher": own_tokens(cfg.teacher)})
+        if cfg.finetune_rehab is not None:
+            tuned_rehab = rehab_step("rehab-finetune", cfg.finetune_rehab, None).name
+    else:  # the eval's sensor rows are this run's; the parent is a row of the nav check
+        if "sensor" in cfg.eval["models"]:
+            eval_step("eval", {"sensor": "sensor"}, [], {})
+        exported = {PARENT: (None, str(Path(cfg.parent["onnx"]).resolve()))}
     for i, spec in enumerate(cfg.finetune):
         name = finetune_name(i)
         previous = train_step(name, spec, tuned_rehab, init=previous)
@@ -156,8 +165,10 @@ def build_steps(cfg: PipelineConfig, out: Path) -> list[Step]:
         for tau in cfg.taus():
             rehab_step(f"quality-tau{tau:g}", cfg.label_quality, tau)
     if cfg.nav_check is not None:
-        nav = add(Step("nav-check", "eval", {"data": cfg.nav_check, "models": ["sensor", *exported]},
-                       [_data_name(cfg.nav_check), *(e for e, _ in exported.values())]))
+        params = {"data": cfg.nav_check, "models": ["sensor", *exported],
+                  **({} if cfg.parent is None else {"parent_sha256": cfg.parent["sha256"]})}
+        nav = add(Step("nav-check", "eval", params,
+                       [_data_name(cfg.nav_check), *(e for e, _ in exported.values() if e is not None)]))
         nav.argv = [["nav-check", "--model", model, "--data", dataset_folder(cfg.nav_check),
                      "--json", str(nav.folder / f"{name}.json"), "--threads", str(cfg.threads), "--force"]
                     for name, model in [("sensor", "sensor"), *((n, o) for n, (_, o) in exported.items())]]
