@@ -310,6 +310,36 @@ def test_compare_finds_every_changed_trial(tmp_path, capsys):
     assert compare([str(first), str(shipped)]) == 1 and compare([str(first), str(shipped), "--subset"]) == 0
 
 
+def test_mcnemar_exact_matches_the_binomial():
+    from experiments.study.stats import mcnemar_exact
+
+    assert mcnemar_exact(7, 3) == pytest.approx(2 * (1 + 10 + 45 + 120) / 1024)  # 0.34375
+    assert mcnemar_exact(3, 7) == mcnemar_exact(7, 3) and mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(10, 0) == pytest.approx(2 / 1024) and mcnemar_exact(5, 5) == 1.0
+    with pytest.raises(ValueError):
+        mcnemar_exact(-1, 2)
+
+
+def test_paired_counts_the_worlds_of_two_sources(tmp_path, capsys):
+    """`python -m experiments.study.paired`: world by world on the shipped study; the same
+    source against itself agrees on every world; a source the file lacks is named."""
+    from experiments.study.paired import main as paired_main, paired
+
+    shipped = ROOT / "results" / "study" / "trials.jsonl"
+    rows = [json.loads(x) for x in shipped.read_text().splitlines()]
+    sources = sorted({r["source"] for r in rows})
+    table = paired(str(shipped), sources[0], sources[1])
+    for scene, c in table.items():
+        mine = [r for r in rows if scene in ("all", r["scene"])]
+        ok = {(r["scene"], r["trial"]) for r in mine if r["source"] == sources[0] and r["outcome"] == "success"}
+        other = {(r["scene"], r["trial"]) for r in mine if r["source"] == sources[1] and r["outcome"] == "success"}
+        assert c["both"] == len(ok & other) and c["only_a"] == len(ok - other) and c["only_b"] == len(other - ok)
+    same = paired(str(shipped), sources[0], sources[0])["all"]
+    assert same["only_a"] == same["only_b"] == 0 and same["p"] == 1.0
+    assert paired_main([str(shipped), sources[0], "nope"]) == 2
+    assert "no trials of source 'nope'" in capsys.readouterr().err
+
+
 def test_one_model_as_is_and_aligned_are_two_sources(monkeypatch):
     """`student` and `student-aligned` of the same file are the metric and the sensor-anchored
     rows of one study; the same file twice under one name is refused above."""

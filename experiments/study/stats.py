@@ -24,6 +24,17 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided exact McNemar p-value: the chance, if two sources were equally good on the
+    same worlds, of a split of the discordant worlds (one succeeds, the other not) at least
+    this uneven. Binomial(only_a + only_b, 1/2), both tails; 1.0 with no discordant world."""
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"mcnemar_exact needs counts >= 0, got {only_a}, {only_b}")
+    n, k = only_a + only_b, min(only_a, only_b)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
 def summarise(trials: list[dict], sources: list[str], scenes: list[str]) -> dict:
     """The `sources` block of results.json (docs/results-format.md)."""
     out = {}
