@@ -1,12 +1,13 @@
 """Two depth sources on the same worlds, world by world:
-`python -m experiments.study.paired TRIALS.jsonl SOURCE_A SOURCE_B`.
+`python -m experiments.study.paired TRIALS.jsonl[,MORE.jsonl] SOURCE_A SOURCE_B`.
 
 Every source of a study meets the same seeded worlds, so two sources compare pairwise:
 per scene, the worlds both succeed on, only A, only B, neither; and the exact McNemar
 p-value of the split of the discordant worlds (`stats.mcnemar_exact`). Two rates whose
 intervals overlap may still differ on the same worlds, and two rates 4 points apart may
 be a 7-3 split of 10 worlds (p = 0.34): this says which. Errored trials, and worlds one of
-the two did not run, are left out and counted.
+the two did not run, are left out and counted. Several trials files (comma-separated) are
+read as one: two studies on the same worlds (`--seed`, `--trials`) pair up.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from experiments.study.stats import mcnemar_exact
 def paired(path: str, a: str, b: str) -> dict[str, dict]:
     """{scene (and "all"): {"both", "only_a", "only_b", "neither", "unpaired", "p"}}.
     ValueError naming a source the file does not hold."""
-    rows = _rows(path)
+    rows = {key: row for p in path.split(",") for key, row in _rows(p).items()}
     held = sorted({source for _, _, source in rows})
     for source in (a, b):
         if source not in held:
@@ -35,6 +36,9 @@ def paired(path: str, a: str, b: str) -> dict[str, dict]:
             if ra is None or rb is None or "error" in (ra["outcome"], rb["outcome"]):
                 c["unpaired"] += 1
                 continue
+            if ra["seed"] != rb["seed"]:
+                raise ValueError(f"{scene} trial {trial}: {a} ran world {ra['seed']}, {b} world {rb['seed']}; "
+                                 "pair studies of the same --seed")
             sa, sb = ra["outcome"] == "success", rb["outcome"] == "success"
             c["both" if sa and sb else "only_a" if sa else "only_b" if sb else "neither"] += 1
     for c in out.values():
