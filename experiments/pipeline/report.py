@@ -173,8 +173,9 @@ def report(result: dict, steps: dict[str, Step], cfg: PipelineConfig, out: Path)
              "Wall (s) is a step's last run: a step resumed after an interruption counts only the part after it.",
              "", "| step | status | wall (s) | key |", "|---|---|---:|---|"]
     lines += [f"| {r['name']} | {r['status']} | {r['wall_s']} | `{r['key'][:12]}` |" for r in result["steps"]]
+    lines.append("")
     if cfg.rehab is not None:
-        lines += ["", "## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
+        lines += ["## Label quality against the clean truth (no alignment, pooled over pixels)", ""]
         lines += _quality_rows("Rehabilitated training labels (the real frames)", _rehab_steps(cfg, steps, "rehab"))
     quality = _rehab_steps(cfg, steps, "quality") if cfg.label_quality else {}
     if quality:
