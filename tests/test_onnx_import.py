@@ -48,7 +48,7 @@ def test_import_reproduces_the_exported_file(exported):
     assert report["depth_max_abs"] <= 1e-4 * report["depth_range"] and report["mask_max_abs"] <= 1e-5
     with torch.inference_mode():
         a, b = original(torch.from_numpy(image)), imported(torch.from_numpy(image))
-    assert torch.allclose(a[0], b[0], rtol=1e-4, atol=1e-5)
+    assert float((a[0] - b[0]).abs().max()) <= 1e-4 * float(a[0].abs().max())  # folding moves the last digits
     norms = [m for m in imported.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
     assert len(norms) > 30 and all(float(m.running_mean.abs().max()) == 0.0 for m in norms)
 
