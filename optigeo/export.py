@@ -99,6 +99,22 @@ def _wrapper(model):
     return DeployWrapper(model).eval()
 
 
+def trace_onnx(model, image, path: str | os.PathLike, opset: int) -> None:
+    """torch's ONNX export of `model` (deploy-wrapped) traced on `image` (a tensor): the one
+    set of exporter options, which `optigeo.onnx_import` relies on to rebuild a file's graph."""
+    import torch
+
+    with torch.inference_mode(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tracer warnings about shape-dependent Python branches
+        torch.onnx.export(_wrapper(model), (image,), str(path), dynamo=False, input_names=[INPUT_NAME],
+                          output_names=list(OUTPUT_NAMES), opset_version=opset, do_constant_folding=True)
+
+
+def depth_within(report: dict, rtol: float) -> bool:
+    """Whether `compare_with_torch`'s depth difference is within `rtol` of the depth range."""
+    return report["depth_max_abs"] <= rtol * max(report["depth_range"], 1e-12)
+
+
 def compare_with_torch(model, onnx_path: str | os.PathLike, image: np.ndarray, threads: int = 1) -> dict:
     """Run torch and onnxruntime on `image` (1, 3, H, W) float32; max |diff| per output.
 
@@ -145,11 +161,7 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
             "weights": cfg.weights}
     with atomic_path(out, suffix=".onnx") as tmp_path:
         tmp = str(tmp_path)
-        with torch.inference_mode(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # tracer warnings about shape-dependent Python branches
-            torch.onnx.export(_wrapper(model), (torch.from_numpy(image),), tmp, dynamo=False,
-                              input_names=[INPUT_NAME], output_names=list(OUTPUT_NAMES),
-                              opset_version=cfg.opset, do_constant_folding=True)
+        trace_onnx(model, torch.from_numpy(image), tmp, cfg.opset)
         proto = onnx.load(tmp)
         if cfg.weights == "fp16":
             fp16_weights(proto)
@@ -159,8 +171,7 @@ def export_onnx(model, out: str | os.PathLike, cfg: ExportConfig = ExportConfig(
         onnx.checker.check_model(proto)
         onnx.save(proto, tmp)
         report = compare_with_torch(model, tmp, image)
-        limit = cfg.rtol * max(report["depth_range"], 1e-12)
-        if not report["depth_max_abs"] <= limit:
+        if not depth_within(report, cfg.rtol):
             raise ExportVerificationError(
                 f"{out}: onnxruntime depth differs from torch by {report['depth_max_abs']:.3g} "
                 f"> {cfg.rtol} x range {report['depth_range']:.3g}; not written")

@@ -10,27 +10,26 @@ fine-tuned with `TrainConfig.freeze_norm` (BatchNorm in eval mode, gamma and bet
 
 Which folded tensor belongs to which layer is read off a probe: the same model, built from
 the same config with distinct seeded weights and identity statistics, exported the same
-way. The exporter names tensors by the traced graph, so a name in the probe and in the file
-is the same tensor, and the probe's values say which parameter it is. The import is
-accepted only when torch reproduces the file on a seeded input (as `export_onnx` checks).
+way (`export.trace_onnx`). Both graphs have the same nodes in the same order, so an input
+slot of a probe node and the same slot in the file hold the same tensor, and the probe's
+values say which parameter it is. The import is accepted only when torch reproduces the
+file on a seeded input (as `export_onnx` checks).
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from optigeo.export import INPUT_NAME, OUTPUT_NAMES, _wrapper, compare_with_torch
+from optigeo.export import compare_with_torch, depth_within, trace_onnx
 from optigeo.models import PointMapModel, build_model
 
 NAME_PREFIX = "inner."  # the export wrapper's attribute holding the model
-TRANSPOSED = ":T"  # marks a parameter the file stores transposed
 VERIFY_RTOL = 1e-3  # max |depth diff| / depth range, as export_onnx's fp32 check
 
 
@@ -59,14 +58,17 @@ def _metadata(proto, path: Path) -> dict[str, str]:
     return meta
 
 
-def _identity_norms(model: nn.Module) -> list[nn.BatchNorm2d]:
-    norms = [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+def batch_norms(model: nn.Module) -> list[nn.modules.batchnorm._BatchNorm]:
+    """Every BatchNorm layer of `model` (what the export folds, and `freeze_norm` freezes)."""
+    return [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+
+
+def _identity_norms(model: nn.Module) -> None:
     with torch.no_grad():
-        for bn in norms:
+        for bn in batch_norms(model):
             bn.running_mean.zero_()
             bn.running_var.fill_(1.0 - bn.eps)
             bn.weight.fill_(1.0)
-    return norms
 
 
 def _nodes(proto) -> list[tuple[str, list[str]]]:
@@ -85,33 +87,32 @@ def _probe(model: PointMapModel, height: int, width: int, opset: int, seed: int)
         for p in model.parameters():
             p.copy_(torch.rand(p.shape, generator=gen) + 0.5)  # distinct, nonzero, no sign flips
     _identity_norms(model)
-    image = torch.rand((1, 3, height, width), generator=gen)
-    with tempfile.TemporaryDirectory() as tmp, torch.inference_mode(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "probe.onnx")
-        torch.onnx.export(_wrapper(model), (image,), path, dynamo=False, input_names=[INPUT_NAME],
-                          output_names=list(OUTPUT_NAMES), opset_version=opset, do_constant_folding=True)
+        trace_onnx(model, torch.rand((1, 3, height, width), generator=gen), path, opset)
         return onnx.load(path)
 
 
-def _owners(model: PointMapModel, probe) -> dict[tuple[int, int], str]:
-    """(node, input slot) of the probe graph -> the parameter that input carries (by its
-    name, else by its values). Slots, not names: an export shares one tensor between equal
-    parameters (zero biases), so a file's names need not be the probe's."""
+def _owners(model: PointMapModel, probe) -> dict[tuple[int, int], tuple[str, bool]]:
+    """(node, input slot) of the probe graph -> (the parameter that input carries, whether it
+    is stored transposed), found by its name, else by its values. Slots, not names: an
+    export shares one tensor between equal parameters (zero biases), so a file's names need
+    not be the probe's."""
     params = {k: v.detach().numpy() for k, v in model.named_parameters()}
     by_size: dict[int, list[str]] = {}
     for k, v in params.items():
         by_size.setdefault(v.size, []).append(k)
     tensors = _onnx_tensors(probe)
-    found: dict[str, str | None] = {}
+    found: dict[str, tuple[str, bool] | None] = {}
     for name, value in tensors.items():
         if name.startswith(NAME_PREFIX) and name[len(NAME_PREFIX):] in params:
-            found[name] = name[len(NAME_PREFIX):]
+            found[name] = (name[len(NAME_PREFIX):], False)
             continue
         value = value.astype(np.float32)
-        hits = [k for k in by_size.get(value.size, []) if np.allclose(params[k].ravel(), value.ravel(), rtol=1e-5)]
+        hits = [(k, False) for k in by_size.get(value.size, [])
+                if np.allclose(params[k].ravel(), value.ravel(), rtol=1e-5)]
         if not hits and value.ndim == 2:  # a Linear's weight stored transposed for a MatMul
-            hits = [k + TRANSPOSED for k in by_size.get(value.size, [])
+            hits = [(k, True) for k in by_size.get(value.size, [])
                     if params[k].ndim == 2 and np.allclose(params[k].T.ravel(), value.ravel(), rtol=1e-5)]
         found[name] = hits[0] if len(hits) == 1 else None
     return {(i, j): found[x] for i, (_, inputs) in enumerate(_nodes(probe)) for j, x in enumerate(inputs)
@@ -153,32 +154,29 @@ def import_onnx(path: str | os.PathLike, model_name: str, overrides: dict | None
     if [op for op, _ in nodes] != [op for op, _ in _nodes(probe)]:
         raise ValueError(f"{path}: its graph is not the export of {model_name} with overrides {overrides} "
                          "(node types differ; another model, head size or torch version?)")
-    state = {k: v.detach().clone() for k, v in model.named_parameters()}
-    taken = set()
-    for (i, j), owner in owners.items():
-        name, param = nodes[i][1][j], owner.removesuffix(TRANSPOSED)
+    params = dict(model.named_parameters())
+    values = {}
+    for (i, j), (param, transposed) in owners.items():
+        name = nodes[i][1][j]
         if name not in weights:
             raise ValueError(f"{path}: node {i} input {name!r} is not a stored tensor; another export?")
         value = torch.from_numpy(weights[name].astype(np.float32))
-        if value.numel() != state[param].numel():
+        shape = params[param].shape
+        if value.numel() != params[param].numel():
             raise ValueError(f"{path}: tensor {name!r} has {value.numel()} values, {param} needs "
-                             f"{state[param].numel()}")
-        shape = state[param].shape
-        state[param] = value.reshape(shape[::-1]).T if owner != param else value.reshape(shape)
-        taken.add(param)
-    if not taken:
+                             f"{params[param].numel()}")
+        values[param] = value.reshape(shape[::-1]).T if transposed else value.reshape(shape)
+    if not values:
         raise ValueError(f"{path}: none of its tensors is a parameter of {model_name}")
     # a parameter the graph never reads (a ViT's final norm under forward_intermediates) keeps its built value;
     # one it reads but that was not found fails the check below
     _identity_norms(model)
     with torch.no_grad():
-        for k, p in model.named_parameters():
-            if k in taken:
-                p.copy_(state[k])
+        for param, value in values.items():
+            params[param].copy_(value)
     image = np.random.default_rng(seed).random((1, 3, height, width), dtype=np.float32)
     report = compare_with_torch(model, path, image)
-    limit = VERIFY_RTOL * max(report["depth_range"], 1e-12)
-    if not report["depth_max_abs"] <= limit or not report["mask_max_abs"] <= 1e-3:
+    if not depth_within(report, VERIFY_RTOL) or not report["mask_max_abs"] <= 1e-3:
         raise ValueError(f"{path}: the imported weights do not reproduce the file (depth differs by "
                          f"{report['depth_max_abs']:.3g}, range {report['depth_range']:.3g}; mask by "
                          f"{report['mask_max_abs']:.3g}); is it {model_name} with overrides {overrides}?")

@@ -35,7 +35,7 @@ from optigeo.atomic import read_json_object
 from optigeo.augment import AugmentConfig
 from optigeo.data import MixtureDataset, TorchDepthDataset
 from optigeo.models import MODEL_CONFIGS, build_model
-from optigeo.onnx_import import import_onnx
+from optigeo.onnx_import import batch_norms, import_onnx
 
 AMP_MODES = ("bf16", "none")
 DEVICES = ("auto", "cpu", "cuda")
@@ -345,9 +345,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         batches = iter(loader)
         net.train()
         if cfg.freeze_norm:
-            for m in model.modules():
-                if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
-                    m.eval()
+            for m in batch_norms(model):
+                m.eval()
         while step < cfg.steps:
             batch = next(batches)
             batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}

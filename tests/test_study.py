@@ -339,7 +339,8 @@ def test_paired_counts_the_worlds_of_two_sources(tmp_path, capsys):
     assert paired_main([str(shipped), sources[0], "nope"]) == 2
     assert "no trials of source 'nope'" in capsys.readouterr().err
     other = tmp_path / "other.jsonl"  # the second source's trials from a study of other worlds
-    other.write_text("".join(json.dumps({**r, "seed": r["seed"] + 1}) + "\n" for r in rows if r["source"] == sources[1]))
+    other.write_text("".join(json.dumps({**r, "seed": r["seed"] + 1}) + "\n"
+                             for r in rows if r["source"] == sources[1]))
     first = tmp_path / "first.jsonl"
     first.write_text("".join(json.dumps(r) + "\n" for r in rows if r["source"] == sources[0]))
     assert paired(f"{first},{shipped}", sources[0], sources[1]) == table  # two files read as one

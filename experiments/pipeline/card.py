@@ -68,7 +68,7 @@ def build_card(cfg: PipelineConfig, steps: dict[str, Step], records: dict[str, d
                    "teacher": _training(steps["teacher"], records.get("teacher")),
                    "student": _training(steps["student"], records.get("student"))}
     else:  # the parent's card holds its own teacher, rehab, student, data and seeds
-        lineage = {"parent": {**{k: cfg.parent[k] for k in PARENT_FIELDS}, "card": read_json(Path(cfg.parent["card"])),
+        lineage = {"parent": {**{k: cfg.parent[k] for k in PARENT_FIELDS}, "card": cfg.parent["parent_card"],
                               "card_path": cfg.parent["card"]}}
     return {
         **cfg.model,

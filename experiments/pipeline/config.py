@@ -200,7 +200,7 @@ class PipelineConfig:
     card: dict = field(default_factory=dict)
     path: str = ""  # the file it was read from (the command in the model card)
     source: dict = field(default_factory=dict)  # the JSON as read, recorded in the outputs
-    parent: dict | None = None  # PARENT_FIELDS plus the parent card's model and model_overrides
+    parent: dict | None = None  # PARENT_FIELDS, the parent card's model and model_overrides, and the card
 
     @property
     def model(self) -> dict:
@@ -323,7 +323,7 @@ def _parent(d, where: str) -> dict | None:
     card = read_json_object(d["card"], "parent card")
     if card.get("onnx", {}).get("sha256") != have or "model" not in card:
         raise ValueError(f"{where}.card: {d['card']} is not the card of {d['onnx']} (its sha256 differs)")
-    return {**d, "model": card["model"], "model_overrides": card.get("model_overrides", {})}
+    return {**d, "model": card["model"], "model_overrides": card.get("model_overrides", {}), "parent_card": card}
 
 
 def finetune_name(stage: int) -> str:

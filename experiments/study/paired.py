@@ -56,7 +56,8 @@ def main(argv: list[str]) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"A = {argv[1]}\nB = {argv[2]}")
-    print(f"{'scene':18s} {'both':>5s} {'only A':>7s} {'only B':>7s} {'neither':>8s} {'unpaired':>9s} {'McNemar p':>10s}")
+    heads = ("both", "only A", "only B", "neither", "unpaired", "McNemar p")
+    print(f"{'scene':18s} " + " ".join(f"{h:>{max(5, len(h) + 1)}s}" for h in heads))
     for scene, c in table.items():
         print(f"{scene:18s} {c['both']:5d} {c['only_a']:7d} {c['only_b']:7d} {c['neither']:8d} {c['unpaired']:9d} "
               f"{c['p']:10.4f}")

@@ -24,6 +24,11 @@ from worlds.static_map import glass_map
 SEEN_TOLERANCE = 0.15  # a glass pixel is seen when the source's depth is within this share of the pane's
 
 
+def near_glass(frame, max_range: float) -> np.ndarray:
+    """Pixels of `frame` (a sim Frame) on glass closer than `max_range` (the marking range)."""
+    return frame.mask("transparent") & (frame.depth < max_range)
+
+
 def trace(scene: str, trial: int, source: str, base_seed: int = 0, out=sys.stdout) -> str:
     """Run the study's trial (`run_trial`), print a line per perception tick to `out`;
     return its outcome ("success", "collision with GEOM", "gave_up", "timeout", "error: ...")."""
@@ -36,7 +41,7 @@ def trace(scene: str, trial: int, source: str, base_seed: int = 0, out=sys.stdou
             glass.append(glass_map(ep.world.model, ep.world.static_map).occupied)
             print(f"{scene} trial {trial} ({source}): {int(glass[0].sum())} glass cells", file=out)
         frame = ep.last_observation.frame
-        near = frame.mask("transparent") & (frame.depth < max_range)
+        near = near_glass(frame, max_range)
         seen = float("nan")
         if near.any():
             d, pane = depth[near], frame.depth[near]

@@ -141,9 +141,17 @@ class TrialRecord:
         return asdict(self)
 
 
+TRIALS_PER_BASE = 100_000  # trials of one base seed before the next base's worlds
+
+
 def trial_seed(base_seed: int, trial: int) -> int:
     """World seed of trial i: the same for every source, so sources meet identical worlds."""
-    return base_seed * 100_000 + trial
+    return base_seed * TRIALS_PER_BASE + trial
+
+
+def seed_trial(world_seed: int) -> tuple[int, int]:
+    """(base seed, trial) whose `trial_seed` is `world_seed`: the trial that runs in that world."""
+    return divmod(world_seed, TRIALS_PER_BASE)
 
 
 def run_trial(scene: str, trial: int, source_spec: str, cfg: TrialConfig, base_seed: int = 0,

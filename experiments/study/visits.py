@@ -15,9 +15,8 @@ from collections import Counter
 import numpy as np
 
 from experiments.datagen.gen_data import VisitedPoses
-from experiments.study.trial import TrialConfig, run_trial, trial_seed
-
-TRIALS_PER_BASE = 100_000  # trial_seed(base, i) = base * TRIALS_PER_BASE + i
+from experiments.study.trace import near_glass
+from experiments.study.trial import TrialConfig, run_trial, seed_trial
 
 
 def visited_poses(driver: str, outcomes: Counter | None = None, cfg: TrialConfig | None = None) -> VisitedPoses:
@@ -28,14 +27,12 @@ def visited_poses(driver: str, outcomes: Counter | None = None, cfg: TrialConfig
     source = f"student:{driver}"
 
     def poses(name: str, world_seed: int, n: int, rng: np.random.Generator) -> list[np.ndarray]:
-        base, trial = divmod(world_seed, TRIALS_PER_BASE)
-        assert trial_seed(base, trial) == world_seed
+        base, trial = seed_trial(world_seed)
         ticks = []
 
         def on_frame(episode, depth) -> None:
             frame = episode.last_observation.frame
-            near = bool((frame.mask("transparent") & (frame.depth < max_range)).any())
-            ticks.append((frame.T_world_cam.copy(), near))
+            ticks.append((frame.T_world_cam.copy(), bool(near_glass(frame, max_range).any())))
 
         record = run_trial(name, trial, source, cfg, base, on_frame=on_frame)
         if record.outcome == "error":
