@@ -55,6 +55,19 @@ def test_glass_recall_counts_the_transparent_obstacle_pixels():
     assert r["glass_recall"] == 0.0 and 0.4 < r["recall"] < 0.6
 
 
+def test_glass_recall_by_range_puts_each_pane_pixel_in_its_band():
+    glass = np.zeros((H, W), bool)
+    glass[:, :40] = True
+    for wall_x, band in [(0.7, "0-1m"), (1.52, "1.5-2m")]:  # pane rays: 1-1.3x wall_x
+        depth, wall = floor_and_wall(wall_x)
+        seen = rates(frame_counts(depth, depth, K, T, glass, CostmapConfig()))
+        assert seen[f"glass_recall_{band}"] == 1.0
+        assert [k for k, v in seen.items() if k.startswith("glass_recall") and v is not None] == \
+            ["glass_recall", f"glass_recall_{band}"]
+        missed = rates(frame_counts(np.where(glass & wall, np.inf, depth), depth, K, T, glass, CostmapConfig()))
+        assert missed[f"glass_recall_{band}"] == 0.0
+
+
 def make_set(root, sensor_scale: float, pose: bool = True, n: int = 2, label_scale: float | None = None):
     """Frames of floor_and_wall; label_scale: the label is the truth scaled (kept beside it)."""
     depth, _ = floor_and_wall()

@@ -13,7 +13,9 @@ max_obstacle_height and its 3D range is in [obstacle_min_range, obstacle_max_ran
   sees obstacles everywhere; a few percent already fill the inflated costmap.
 - recall: of the ground-truth obstacle pixels (in the band, in range), the share whose
   predicted point marks within HIT_TOL (horizontal) of the true point.
-- glass recall: the same on the transparent pixels.
+- glass recall: the same on the transparent pixels; `by range` splits it by the true
+  point's 3D range (GLASS_RANGES, the last band up to obstacle_max_range), since a pane
+  seen from 2 m and lost at 1 m is cleared from the costmap before the robot reaches it.
 
 Rates pool pixels over frames; `worlds` gives them per world. M is any `optigeo
 eval` model spec (sensor, M.onnx, student[:M.onnx], custom:...), or `label`: the
@@ -32,6 +34,7 @@ HELP = "open-loop check of a depth source by the costmap's marking rule: phantom
 FLOOR_Z = 0.02  # m: a ground-truth point this low is floor
 HIT_TOL = 0.20  # m: horizontal distance of a marked point to its true point that still counts as a hit
 RATES = ("phantom", "recall", "glass_recall")
+GLASS_RANGES = (0.0, 1.0, 1.5, 2.0)  # m: lower edges of the glass-recall range bands
 LABEL = "label"  # --model label: the dataset's own label is the prediction
 
 
@@ -72,15 +75,34 @@ def frame_counts(pred: np.ndarray, truth: np.ndarray, K: np.ndarray, T_world_cam
         obstacle = known & in_height_band(t, cfg) & in_marking_range(t, origin, cfg)
         hit = marks & (np.linalg.norm((p - t)[..., :2], axis=-1) <= HIT_TOL)
     glass = obstacle & (np.zeros_like(obstacle) if transparent is None else transparent)
-    return {"floor_px": int(floor.sum()), "phantom_px": int((floor & marks).sum()),
-            "obstacle_px": int(obstacle.sum()), "hit_px": int((obstacle & hit).sum()),
-            "glass_px": int(glass.sum()), "glass_hit_px": int((glass & hit).sum())}
+    counts = {"floor_px": int(floor.sum()), "phantom_px": int((floor & marks).sum()),
+              "obstacle_px": int(obstacle.sum()), "hit_px": int((obstacle & hit).sum()),
+              "glass_px": int(glass.sum()), "glass_hit_px": int((glass & hit).sum())}
+    r = np.linalg.norm(t - origin, axis=-1)
+    for name, lo, hi in range_bands(cfg):
+        band = glass & (r >= lo) & (r < hi)
+        counts[f"glass_px_{name}"], counts[f"glass_hit_px_{name}"] = int(band.sum()), int((band & hit).sum())
+    return counts
+
+
+def count_names(cfg) -> list[str]:
+    """The keys of `frame_counts`, in order."""
+    bands = [f"{kind}_{name}" for name, _, _ in range_bands(cfg) for kind in ("glass_px", "glass_hit_px")]
+    return ["floor_px", "phantom_px", "obstacle_px", "hit_px", "glass_px", "glass_hit_px", *bands]
+
+
+def range_bands(cfg) -> list[tuple[str, float, float]]:
+    """(name, lo, hi) of the glass-recall range bands, the last one up to cfg.obstacle_max_range."""
+    edges = [e for e in GLASS_RANGES if e < cfg.obstacle_max_range] + [cfg.obstacle_max_range]
+    return [(f"{lo:g}-{hi:g}m", lo, hi) for lo, hi in zip(edges[:-1], edges[1:])]
 
 
 def rates(counts: dict[str, int]) -> dict[str, float | None]:
     """phantom / recall / glass_recall as shares of their pixels (None with no such pixel)."""
     base = {"phantom": ("phantom_px", "floor_px"), "recall": ("hit_px", "obstacle_px"),
             "glass_recall": ("glass_hit_px", "glass_px")}
+    base.update({f"glass_recall_{k.removeprefix('glass_px_')}": (f"glass_hit_px_{k.removeprefix('glass_px_')}", k)
+                 for k in counts if k.startswith("glass_px_")})
     return {k: (counts[n] / counts[d] if counts[d] else None) for k, (n, d) in base.items()}
 
 
@@ -103,7 +125,7 @@ def check(model: str, data: str, threads: int = 1, limit: int | None = None) -> 
     predict = (lambda s: (s.depth, "metric")) if model == LABEL else make_predictor(model, 1000, threads)[0]
     paths = frames.read_index(root)[:limit]
     per_frame, per_world = {}, {}
-    total = dict.fromkeys(("floor_px", "phantom_px", "obstacle_px", "hit_px", "glass_px", "glass_hit_px"), 0)
+    total = dict.fromkeys(count_names(cfg), 0)
     for path in paths:
         rec = frames.read_frame(path)
         pose = rec.meta.get("T_world_cam")
@@ -132,9 +154,13 @@ def format_table(result: dict) -> str:
     def cell(v):
         return f"{v:>13.4f}" if v is not None else f"{'-':>13}"
 
+    rows = [("all", result["summary"]), *result["worlds"].items()]
     lines = [f"{'':<18}" + "".join(f"{r:>13}" for r in RATES)]
-    for name, row in [("all", result["summary"]), *result["worlds"].items()]:
-        lines.append(f"{name:<18}" + "".join(cell(row[r]) for r in RATES))
+    lines += [f"{name:<18}" + "".join(cell(row[r]) for r in RATES) for name, row in rows]
+    bands = [k.removeprefix("glass_recall_") for k in result["summary"] if k.startswith("glass_recall_")]
+    if bands:
+        lines.append(f"{'glass recall by':<18}" + "".join(f"{b:>13}" for b in bands))
+        lines += [f"{name:<18}" + "".join(cell(row.get(f"glass_recall_{b}")) for b in bands) for name, row in rows]
     return "\n".join(lines)
 
 
