@@ -70,7 +70,7 @@ class OnnxTeacher:
         self.model = model
 
     def __call__(self, rgb: np.ndarray, K: np.ndarray) -> np.ndarray:
-        pred = self.model.infer(rgb, K)
+        pred = self.model.infer(rgb, K, points=False)
         return np.where(pred.mask > 0.5, pred.depth, np.inf).astype(np.float32)
 
 

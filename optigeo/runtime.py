@@ -36,13 +36,14 @@ OUTPUT_TYPES = ("affine", "metric")
 class Prediction(NamedTuple):
     """Model output at the input image resolution.
 
-    points: (H, W, 3) float32 camera-frame points (+inf where depth <= 0).
+    points: (H, W, 3) float32 camera-frame points (+inf where depth <= 0); None when
+        `infer(..., points=False)` skipped them.
     depth: (H, W) float32 z-depth (relative for "affine", metres for "metric").
     mask: (H, W) float32 probability of a valid surface.
     output_type: "affine" | "metric".  K: (3, 3) intrinsics used (given or recovered).
     """
 
-    points: np.ndarray
+    points: np.ndarray | None
     depth: np.ndarray
     mask: np.ndarray
     output_type: str
@@ -165,8 +166,11 @@ class OnnxDepthModel:
             h, w = min(height, max(1, round(width * self.height / self.width))), width
         return (height - h) // 2, (width - w) // 2, h, w
 
-    def infer(self, rgb: np.ndarray, K: np.ndarray | None = None) -> Prediction:
-        """rgb (H, W, 3) uint8; K (3, 3) pixels at that resolution or None -> Prediction."""
+    def infer(self, rgb: np.ndarray, K: np.ndarray | None = None, points: bool = True) -> Prediction:
+        """rgb (H, W, 3) uint8; K (3, 3) pixels at that resolution or None -> Prediction.
+
+        points=False leaves Prediction.points None: a depth consumer (the costmap's depth
+        sources, eval, rehab) skips the full-resolution point map, 15% of a study frame."""
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"infer: rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
@@ -197,5 +201,4 @@ class OnnxDepthModel:
         depth[y0:y0 + h, x0:x0 + w] = np.where(depth_c > 0, depth_c, np.inf)
         prob = np.zeros((H, W), np.float32)
         prob[y0:y0 + h, x0:x0 + w] = prob_c
-        points = self._points(depth, K)
-        return Prediction(points, depth, prob, self.output_type, K)
+        return Prediction(self._points(depth, K) if points else None, depth, prob, self.output_type, K)

@@ -359,7 +359,7 @@ def _onnx_predictor(path: str, who: str, spec: str) -> Callable[[np.ndarray, np.
         raise ValueError(f"{who} depth source: model output_type {model.output_type!r} is not one of {OUTPUT_KINDS}")
 
     def predict(rgb: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, str]:
-        p = model.infer(rgb, K)
+        p = model.infer(rgb, K, points=False)
         y0, x0, h, w = model.crop_box(*rgb.shape[:2])
         depth = np.asarray(p.depth, dtype=np.float32)
         # the numbers must be sound where the model predicts; its own mask saying "no surface"

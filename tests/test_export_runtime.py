@@ -107,6 +107,9 @@ def test_runtime_recovers_shift_and_focal(tmp_path, given_K):
     assert pred.depth.shape == (h, w) and pred.points.shape == (h, w, 3) and pred.mask.min() > 0.99
     np.testing.assert_allclose(pred.depth, net.depth, rtol=1e-4)
     np.testing.assert_allclose(pred.K, K, rtol=1e-4)
+    lean = m.infer(rgb, K if given_K else None, points=False)  # what the depth sources call
+    assert lean.points is None
+    assert np.array_equal(lean.depth, pred.depth) and np.array_equal(lean.mask, pred.mask)
 
 
 @pytest.mark.parametrize("frame", [(32, 64), (40, 48)])

@@ -70,7 +70,7 @@ def _tiny(out: Path) -> dict:
     return d
 
 
-@pytest.mark.parametrize("name", ["pipeline_compact.json", "pipeline_paper.json", "pipeline_robot.json"])
+@pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "experiments" / "configs").glob("pipeline_*.json")))
 def test_shipped_configs_parse(name):
     cfg = load_config(REPO / "experiments" / "configs" / name)
     names = [s.name for s in build_steps(cfg, Path("/nonexistent/out"))]

@@ -13,7 +13,8 @@ Method (each configuration runs in a fresh subprocess so one cannot inflate the 
 - `--onnx M.onnx` (or `student`, the shipped model) times exported files as they are:
   the network alone ("onnxruntime") and what a depth source pays per camera frame
   ("frame": `OnnxDepthModel.infer` on a `--frame` RGB image, default the study's
-  424x240 camera, resize in and out and the shift solve included).
+  424x240 camera, resize in and out and the shift solve included; `points=False`, as the
+  depth sources call it).
 - Peak memory = peak RSS (VmHWM, reset through /proc/self/clear_refs) during model
   load + warm-up + timed runs, minus the RSS just before the model was loaded:
   weights + activations + framework workspace. The paper's column is peak
@@ -101,7 +102,7 @@ def worker(job: dict) -> dict:
         base = _rss_kb("VmRSS")
         _reset_peak()
         model = OnnxDepthModel(job["onnx"], threads=job["threads"])
-        times = _time(lambda: model.infer(rgb, camera.K), job["warmup"], job["repeats"])
+        times = _time(lambda: model.infer(rgb, camera.K, points=False), job["warmup"], job["repeats"])
     elif job["runtime"] == "onnxruntime":
         import onnxruntime as ort
 

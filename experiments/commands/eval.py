@@ -97,7 +97,7 @@ def make_predictor(spec: str, tokens: int, threads: int):
 
         model = OnnxDepthModel(m.target, threads=threads)
         kind = model.output_type
-        return (lambda s: (model.infer(s.rgb, s.K).depth, kind)), kind
+        return (lambda s: (model.infer(s.rgb, s.K, points=False).depth, kind)), kind
     if m.kind == "checkpoint":
         fn, kind = _checkpoint_predictor(m.target, tokens, threads)
         return (lambda s: (fn(s), kind)), kind
