@@ -21,6 +21,7 @@ import dataclasses
 import json
 import os
 import random
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,7 +58,7 @@ class TrainConfig:
     out: output folder. steps: total optimizer steps. batch_size: per process.
     lr_encoder / lr_head: initial learning rates; lr_halve_every: steps per halving.
     weight_decay: AdamW decay. grad_clip: max global grad norm (0 = off).
-    amp: "bf16" autocast or "none". device: "auto" | "cpu" | "cuda".
+    amp: "bf16" autocast (fp32 on a CPU without native bf16) or "none". device: "auto" | "cpu" | "cuda".
     ckpt_every / log_every: in steps. seed: the one seed. threads: torch CPU threads.
     num_workers: DataLoader workers. progress: tqdm bar.
     loss: LossConfig fields; "weights" {label type: {term: weight}} changes those terms of
@@ -153,6 +154,7 @@ class TrainResult:
     checkpoint: Path
     seconds: float
     sec_per_step: float
+    bf16: bool  # whether autocast ran in bf16 (cfg.amp, unless the CPU has no native bf16)
 
 
 def seed_everything(seed: int) -> None:
@@ -203,6 +205,25 @@ class _StepKeys(torch.utils.data.Sampler):
 def _dist_env() -> tuple[int, int, int]:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def native_cpu_bf16() -> bool:
+    """Whether this CPU computes bf16 natively (AVX512-BF16 or AMX tiles); elsewhere torch emulates it."""
+    cpu = torch.cpu
+    return any(getattr(cpu, name, lambda: False)() for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
+
+
+def _use_bf16(cfg: TrainConfig, device: torch.device, rank: int) -> bool:
+    """cfg.amp == "bf16" autocasts, except on a CPU that would emulate bf16: there (AVX2 only) a step
+    runs an order of magnitude slower than in fp32 (docs/training.md), so the run trains in fp32 and says so."""
+    if cfg.amp != "bf16":
+        return False
+    if device.type == "cpu" and not native_cpu_bf16():
+        if rank == 0:
+            print("train: amp='bf16' but this CPU has no native bf16 (AVX512-BF16 or AMX), where torch "
+                  "emulates it far slower than fp32; training in fp32", file=sys.stderr)
+        return False
+    return True
 
 
 def _device(cfg: TrainConfig, local_rank: int) -> torch.device:
@@ -290,6 +311,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
     torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)  # denormal Adam moments can slow CPU steps by >10x
     device = _device(cfg, local_rank)
+    bf16 = _use_bf16(cfg, device, rank)
     out = Path(cfg.out)
     last = out / "last.pt"
     if resume and not last.is_file():
@@ -350,7 +372,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
         while step < cfg.steps:
             batch = next(batches)
             batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.amp == "bf16"):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 points, logits = net(batch["image"])
             loss, terms = loss_fn(points.float(), logits.float(), batch, step, scale_tap.take())
             opt.zero_grad(set_to_none=True)
@@ -389,7 +411,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
             import torch.distributed as dist
             dist.destroy_process_group()
     seconds = time.perf_counter() - t0
-    return TrainResult(out, start, step, steps_run, losses, term_log, last, seconds, seconds / max(1, len(steps_run)))
+    return TrainResult(out, start, step, steps_run, losses, term_log, last, seconds, seconds / max(1, len(steps_run)),
+                       bf16)
 
 
 def _truncate_log(path: Path, step: int) -> None:

@@ -10,7 +10,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from optigeo.frames import write_frame  # noqa: E402
-from optigeo.train import TrainConfig, train  # noqa: E402
+from optigeo.train import TrainConfig, native_cpu_bf16, train  # noqa: E402
 
 
 def make_planes_dataset(root, n: int = 8, seed: int = 0, h: int = 64, w: int = 96):
@@ -167,10 +167,23 @@ def _global(res) -> np.ndarray:
     return np.array([t["global"] for t in res.terms])
 
 
+def test_bf16_on_a_cpu_without_native_bf16_trains_in_fp32(planes, tmp_path, monkeypatch, capsys):
+    """torch emulates bf16 on AVX2-only CPUs an order of magnitude slower than fp32: there a bf16 run
+    is the fp32 run, bit for bit."""
+    import optigeo.train as train_module
+    monkeypatch.setattr(train_module, "native_cpu_bf16", lambda: False)
+    asked = train(_cfg(planes, tmp_path / "bf16", steps=2, amp="bf16", device="cpu"))
+    assert "no native bf16" in capsys.readouterr().err
+    fp32 = train(_cfg(planes, tmp_path / "none", steps=2, amp="none", device="cpu"))
+    assert not asked.bf16 and not fp32.bf16
+    assert asked.losses == fp32.losses
+
+
 def test_overfit_fast_clear_drop(planes, tmp_path):
     """40 steps on 8 frames with the paper's weights must at least halve the global loss
     (the slow test asks 10x)."""
     res = train(_cfg(planes, tmp_path / "o", steps=40, batch_size=8, amp="bf16", loss=PAPER_LOSS))
+    assert res.bf16 == native_cpu_bf16()
     g = _global(res)
     assert g[-5:].mean() < 0.5 * g[:3].mean(), g
 
