@@ -170,7 +170,7 @@ class OnnxDepthModel:
         """rgb (H, W, 3) uint8; K (3, 3) pixels at that resolution or None -> Prediction.
 
         points=False leaves Prediction.points None: a depth consumer (the costmap's depth
-        sources, eval, rehab) skips the full-resolution point map, 15% of a study frame."""
+        sources, eval, rehab) skips the full-resolution point map."""
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"infer: rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")

@@ -101,8 +101,8 @@ def rates(counts: dict[str, int]) -> dict[str, float | None]:
     """phantom / recall / glass_recall as shares of their pixels (None with no such pixel)."""
     base = {"phantom": ("phantom_px", "floor_px"), "recall": ("hit_px", "obstacle_px"),
             "glass_recall": ("glass_hit_px", "glass_px")}
-    base.update({f"glass_recall_{k.removeprefix('glass_px_')}": (f"glass_hit_px_{k.removeprefix('glass_px_')}", k)
-                 for k in counts if k.startswith("glass_px_")})
+    for band in (k.removeprefix("glass_px_") for k in counts if k.startswith("glass_px_")):
+        base[f"glass_recall_{band}"] = (f"glass_hit_px_{band}", f"glass_px_{band}")
     return {k: (counts[n] / counts[d] if counts[d] else None) for k, (n, d) in base.items()}
 
 
